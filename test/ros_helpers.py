@@ -1,0 +1,140 @@
+"""Helpers for ROS tests: isolated domains, real node processes, an in-process test peer.
+
+Every ROS test gets its own ROS_DOMAIN_ID and localhost-only discovery; node processes run in
+their own process group and are killed as a group on timeout, so nothing is left behind.
+"""
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+_DOMAINS = itertools.count((os.getpid() * 7) % 60 + 20)
+
+
+def next_domain_id():
+    """A fresh ROS_DOMAIN_ID in 20..101 for each call."""
+    return 20 + (next(_DOMAINS) - 20) % 82
+
+
+def ros_env(domain_id, **extra):
+    """Environment for a node process on ``domain_id`` (localhost discovery, UDP only)."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1',
+               RCUTILS_LOGGING_BUFFERED_STREAM='0')
+    env.setdefault('ROS_LOG_DIR', os.path.join(os.getcwd(), 'build', 'ros_log'))
+    env.update({k: str(v) for k, v in extra.items()})
+    return env
+
+
+def executable(name):
+    """Path of an installed executable: <prefix>/lib/tyre_soil_ros/<name> (as ros2 run)."""
+    path = os.path.join(sys.prefix, 'lib', 'tyre_soil_ros', name)
+    if not os.path.exists(path):
+        path = os.path.join(sys.prefix, 'bin', name)
+    return path
+
+
+class NodeProcess:
+    """A real node executable started in its own process group; use as a context manager."""
+
+    def __init__(self, name, args=(), domain_id=0, env=None, log_path=None):
+        self.name = name
+        self.cmd = [executable(name), *args]
+        self.env = ros_env(domain_id, **(env or {}))
+        self.log_path = log_path
+        self.proc = None
+        self._log = None
+
+    def start(self):
+        self._log = open(self.log_path, 'wb') if self.log_path else subprocess.DEVNULL
+        self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._log,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+        return self
+
+    def alive(self):
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout=5.0):
+        """SIGINT, then SIGKILL the whole group if it does not exit within ``timeout``."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                pass
+            except ProcessLookupError:
+                pass
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.proc.wait(5.0)
+        if self._log not in (None, subprocess.DEVNULL):
+            self._log.close()
+        return self.proc.returncode
+
+    def kill9(self):
+        """Kill the process group at once (a dying node)."""
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.proc.wait(5.0)
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+class Peer:
+    """An in-process rclpy node on a private Context, driven by spin_once with deadlines."""
+
+    def __init__(self, domain_id, name='test_peer'):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds):
+        """Process callbacks for ``seconds`` of wall time."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_until(self, predicate, timeout):
+        """Process callbacks until ``predicate()`` is true; return whether it became true."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(predicate())
+
+    def collect(self, topic, msg_type, qos, store=None):
+        """Subscribe and append every message to a list (returned)."""
+        store = [] if store is None else store
+        self.node.create_subscription(msg_type, topic, store.append, qos)
+        return store
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

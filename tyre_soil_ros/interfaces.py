@@ -1,0 +1,65 @@
+"""The topic interface of the package: names, message types and QoS, in one place.
+
+All names are relative (except ``/clock`` and ``/diagnostics``, global by ROS convention), so
+a whole wheel can be pushed into a namespace with ``--ros-args -r __ns:=/wheel_fl``.
+Units are SI; displacements are positive downward from the unloaded position (DATASHEET 1).
+
+Scalar quantities with an uncertainty use ``geometry_msgs/Vector3Stamped`` with
+``vector.x`` = value and ``vector.y`` = standard deviation (``vector.z`` = 0): ROS has no
+standard stamped "scalar with variance" message for lengths or stiffnesses, and this keeps one
+quantity per field.
+"""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.qos import (HistoryPolicy, QoSProfile, qos_profile_sensor_data,
+                       ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, JointState
+
+#: Commands and estimates: reliable, keep last 10 (STYLE.md).
+RELIABLE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE)
+#: Sensor streams: best effort, keep last 5 (rclpy's qos_profile_sensor_data).
+SENSOR = qos_profile_sensor_data
+
+# -- simulator -> estimator: sensors (noisy) -------------------------------------------------
+#: JointState, name ['wheel']: position = wheel vertical displacement Zw (m),
+#: velocity = wheel vertical velocity Zw' (m/s), effort = 0 (not measured).
+WHEEL_SENSOR = ('sensors/wheel', JointState, SENSOR)
+#: JointState, name ['tyre_deflection']: position = tyre deflection Zw - Zs (m),
+#: velocity = its rate (m/s), effort = 0 (not measured).
+DEFLECTION_SENSOR = ('sensors/deflection', JointState, SENSOR)
+#: WrenchStamped: force.z = vertical wheel load F (N, downward positive); other fields 0.
+LOAD_SENSOR = ('sensors/load', WrenchStamped, SENSOR)
+#: FluidPressure: fluid_pressure = tyre inflation pressure (Pa, gauge), variance = noise^2.
+PRESSURE_SENSOR = ('sensors/tyre_pressure', FluidPressure, SENSOR)
+
+# -- simulator: ground truth (evaluation only; estimator and controller never read it) ------
+#: JointState, names ['wheel', 'soil', 'subsoil']: position (m), velocity (m/s),
+#: effort = force in the element below each mass (tyre, soil, sub-soil spring+damper, N).
+TRUTH_STATE = ('ground_truth/joint_states', JointState, RELIABLE)
+TRUTH_SINKAGE = ('ground_truth/sinkage', Vector3Stamped, RELIABLE)            # x: Zs (m)
+TRUTH_DEFLECTION = ('ground_truth/deflection', Vector3Stamped, RELIABLE)      # x: Zw-Zs (m)
+TRUTH_STIFFNESS = ('ground_truth/soil_stiffness', Vector3Stamped, RELIABLE)   # x: N/m
+TRUTH_PRESSURE = ('ground_truth/tyre_pressure', FluidPressure, RELIABLE)      # Pa
+
+# -- estimator -> controller ----------------------------------------------------------------
+ESTIMATE_SINKAGE = ('estimate/sinkage', Vector3Stamped, RELIABLE)             # x m, y sigma
+ESTIMATE_DEFLECTION = ('estimate/deflection', Vector3Stamped, RELIABLE)       # x m, y sigma
+ESTIMATE_STIFFNESS = ('estimate/soil_stiffness', Vector3Stamped, RELIABLE)    # x N/m, y sigma
+#: JointState, names ['wheel', 'soil', 'subsoil']: estimated position and velocity.
+ESTIMATE_STATE = ('estimate/joint_states', JointState, RELIABLE)
+
+# -- controller -> simulator (commands) -----------------------------------------------------
+#: WrenchStamped: force.z = actuator force fa (N; > 0 pushes the wheel up and the soil down).
+FORCE_COMMAND = ('command/actuator_force', WrenchStamped, RELIABLE)
+#: FluidPressure: fluid_pressure = inflation-pressure setpoint (Pa, gauge), variance 0.
+PRESSURE_COMMAND = ('command/tyre_pressure', FluidPressure, RELIABLE)
+
+# -- global ---------------------------------------------------------------------------------
+DIAGNOSTICS = ('/diagnostics', DiagnosticArray, RELIABLE)
+CLOCK = ('/clock', Clock, RELIABLE)
+
+#: Joint names of the three masses, in state order.
+MASS_NAMES = ('wheel', 'soil', 'subsoil')
