@@ -14,12 +14,22 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-_DOMAINS = itertools.count((os.getpid() * 7) % 60 + 20)
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# TEST_DOMAIN_BASE/TEST_DOMAIN_SPAN let parallel test runs use disjoint domain ranges.
+_BASE = int(os.environ.get('TEST_DOMAIN_BASE', '20'))
+_SPAN = int(os.environ.get('TEST_DOMAIN_SPAN', '82'))
+_DOMAINS = itertools.count(os.getpid() % _SPAN)
 
 
 def next_domain_id():
-    """A fresh ROS_DOMAIN_ID in 20..101 for each call."""
-    return 20 + (next(_DOMAINS) - 20) % 82
+    """A fresh ROS_DOMAIN_ID in [base, base + span) for each call (never above 101)."""
+    return min(_BASE + next(_DOMAINS) % _SPAN, 101)
+
+
+def config_file(name):
+    """Path of a file in the repository's config/ folder."""
+    return os.path.join(REPO, 'config', name)
 
 
 def ros_env(domain_id, **extra):

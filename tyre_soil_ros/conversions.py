@@ -57,23 +57,24 @@ def _finite(value, what):
 
 
 # -- scalars with uncertainty (Vector3Stamped: x value, y sigma) ----------------------------
-def make_scalar(stamp, frame_id, value, sigma=0.0):
-    """Vector3Stamped carrying a value (x) and its standard deviation (y)."""
+def make_scalar(stamp, frame_id, value, sigma=0.0, valid=True):
+    """Vector3Stamped carrying a value (x), its standard deviation (y) and validity (z)."""
     msg = Vector3Stamped()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     msg.vector.x = float(value)
     msg.vector.y = float(sigma)
+    msg.vector.z = 1.0 if valid else 0.0
     return msg
 
 
 def read_scalar(msg, what='value'):
-    """(value, sigma) from a Vector3Stamped; sigma must be finite and >= 0."""
+    """(value, sigma, valid) from a Vector3Stamped; sigma must be finite and >= 0."""
     value = _finite(msg.vector.x, f'{what} (vector.x)')
     sigma = _finite(msg.vector.y, f'{what} sigma (vector.y)')
     if sigma < 0.0:
         raise MessageError('negative_sigma', f'{what} sigma (vector.y) is {sigma} < 0')
-    return value, sigma
+    return value, sigma, msg.vector.z >= 0.5
 
 
 # -- joint states ---------------------------------------------------------------------------

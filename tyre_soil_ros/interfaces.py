@@ -5,7 +5,8 @@ a whole wheel can be pushed into a namespace with ``--ros-args -r __ns:=/wheel_f
 Units are SI; displacements are positive downward from the unloaded position (DATASHEET 1).
 
 Scalar quantities with an uncertainty use ``geometry_msgs/Vector3Stamped`` with
-``vector.x`` = value and ``vector.y`` = standard deviation (``vector.z`` = 0): ROS has no
+``vector.x`` = value, ``vector.y`` = standard deviation and ``vector.z`` = validity flag (1.0
+valid, 0.0 flagged invalid by its producer, e.g. a diverged filter): ROS has no
 standard stamped "scalar with variance" message for lengths or stiffnesses, and this keeps one
 quantity per field.
 """
