@@ -1,0 +1,603 @@
+"""The simulator node: the three-mass wheel-soil plant as a hardware stand-in on topics.
+
+The node owns a :class:`~tyre_soil_ros.core.plant.Plant` (no physics here), steps it at a
+fixed internal step that does not depend on any publish rate, and publishes noisy sensor
+topics, ground truth, optionally ``/clock`` and ``/diagnostics`` (topics and QoS in
+:mod:`tyre_soil_ros.interfaces`; the tables are in ``doc/simulator.md``).
+
+Time: a wall (steady) timer with period ``update_period_s`` drives the simulation; each tick
+advances ``update_period_s * real_time_factor / internal_step_s`` internal steps (the
+fractional part is carried to the next tick, so the average is exact). With
+``publish_clock: true`` the node publishes its simulated time on ``/clock`` and stamps
+everything with it; otherwise stamps come from the node clock. Tests call :meth:`advance`
+directly (with ``paused: true``) instead of waiting on wall time.
+
+Commands (``command/actuator_force``, ``command/tyre_pressure``) are validated by
+:class:`~tyre_soil_ros.core.sensors.CommandChannel` (finite, within limits, plausible and
+ordered stamps); the ``actuation`` parameter selects which one drives the plant. The watchdog
+drops a command older than ``command_timeout_s``: the force falls back to 0, the pressure is
+held where it is.
+"""
+
+import os
+import time
+
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from . import conversions as conv
+from . import interfaces as itf
+from .core.errors import ParameterError, ProfileError
+from .core.plant import ACTUATIONS, Ctis, Plant, PlantConfig, PLANTS
+from .core.params import TYRES
+from .core.profiles import default_profile_file, load_profiles
+from .core.sensors import (CommandChannel, noise_streams, RateDivider, REJECTION_REASONS,
+                           TerrainSequence)
+from .core.simulation import LoadScenario, SCENARIOS
+from .core.soil import IdentificationOptions, STIFFNESS_KINDS
+from .ros_params import Param, ParameterSet
+
+NS = 1_000_000_000
+
+#: The parameter schema of the node (``doc/simulator.md`` renders it with markdown_table).
+SCHEMA = [
+    # -- time ---------------------------------------------------------------------------
+    Param('internal_step_s', 0.001, 'Fixed internal integration step of the plant', 's',
+          1e-5, 0.01, read_only=True),
+    Param('update_period_s', 0.001, 'Period of the wall-clock timer that advances the '
+          'simulation', 's', 1e-4, 0.1, read_only=True),
+    Param('real_time_factor', 1.0, 'Simulated seconds per wall second (1.0 = wall clock; '
+          'larger runs faster when the machine can)', '', 0.01, 1000.0),
+    Param('publish_clock', False, 'Publish /clock with the simulated time and stamp every '
+          'message with it', read_only=True),
+    Param('paused', False, 'Stop advancing the simulation (the timer does nothing)'),
+    Param('frame_id', 'wheel', 'header.frame_id of every published message', read_only=True),
+    # -- plant --------------------------------------------------------------------------
+    Param('plant', 'paper', 'Plant model: paper (constant soil elements) or pressure '
+          '(contact-patch soil, pressure-dependent tyre)', choices=PLANTS, read_only=True),
+    Param('tyre', 'feda', 'Tyre data set', choices=tuple(TYRES), read_only=True),
+    Param('soil_profile', 'paper_loose_sand', 'Soil profile name in the library; a runtime '
+          'change is a terrain change (state continuous, elements switch)'),
+    Param('soil_profile_file', '', 'Optional extra soil library file (YAML) merged over the '
+          'shipped one (empty: shipped library only)'),
+    Param('nominal_pressure_kpa', 276.0, 'Tyre pressure at start and the pressure the soil '
+          'elements are identified at; with actuation none/force a change re-inflates the '
+          'tyre at once', 'kPa', 60.0, 700.0),
+    Param('nominal_load_n', 16929.0, 'Wheel load the soil elements are identified at',
+          'N', 1.0, 1e6),
+    Param('soil_damping_pa_s_per_m', 3.0e4, 'Per-area soil damping R (Cs = R A)',
+          'Pa s/m', 0.0, 1e8),
+    Param('subsoil_compliance_fraction', 0.5, 'Share of the soil compliance taken by the '
+          'sub-soil (1/Kss = f / K_soil)', '', 0.01, 0.99),
+    Param('soil_stiffness_kind', 'secant', 'Soil stiffness from Bekker: secant (W/z0) or '
+          'tangent (n W/z0)', choices=STIFFNESS_KINDS),
+    Param('ctis_min_kpa', 100.0, 'CTIS minimum pressure', 'kPa', 60.0, 700.0),
+    Param('ctis_max_kpa', 700.0, 'CTIS maximum pressure', 'kPa', 60.0, 700.0),
+    Param('ctis_time_constant_s', 5.0, 'CTIS first-order lag time constant', 's', 0.01,
+          1000.0),
+    Param('ctis_max_rate_kpa_per_s', 10.0, 'CTIS maximum inflation/deflation rate',
+          'kPa/s', 0.01, 1e4),
+    Param('terrain_sequence', Parameter.Type.STRING_ARRAY, 'Scripted terrain changes, a '
+          'list of "TIME_S:PROFILE" strings in simulated time (entries already past when set '
+          'at runtime are skipped)'),
+    # -- actuation ------------------------------------------------------------------------
+    Param('actuation', 'none', 'Which command drives the plant', choices=ACTUATIONS),
+    Param('max_actuator_force_n', 50000.0, 'Largest accepted |actuator force| command', 'N',
+          0.0, 1e6),
+    Param('command_timeout_s', 0.5, 'Watchdog: a command older than this is dropped (force '
+          '-> 0, pressure held) and commands stamped older are rejected', 's', 0.001, 60.0),
+    Param('command_future_tolerance_s', 0.05, 'Commands stamped further ahead of the '
+          "simulator's time are rejected", 's', 0.0, 10.0),
+    # -- load scenario --------------------------------------------------------------------
+    Param('load_scenario', 'step', 'Wheel load F(t): constant, step, ramp or rough',
+          choices=SCENARIOS),
+    Param('load_n', 16929.0, 'Load (after the step / end of the ramp / mean of rough)', 'N',
+          0.0, 1e6),
+    Param('load_initial_n', 0.0, 'Load before the step / start of the ramp', 'N', 0.0, 1e6),
+    Param('load_start_time_s', 0.5, 'Simulated time of the step / ramp start', 's', 0.0,
+          1e6),
+    Param('load_ramp_time_s', 1.0, 'Duration of the ramp', 's', 1e-3, 1e6),
+    Param('roughness_rms_n', 500.0, 'RMS of the road-roughness load (rough)', 'N', 0.0, 1e5),
+    Param('roughness_components', 8, 'Number of roughness sinusoids (0.5-20 Hz)', '', 1, 256),
+    Param('roughness_seed', 0, 'Seed of the roughness phases', '', 0, 2**31 - 1),
+    # -- sensors --------------------------------------------------------------------------
+    Param('noise_seed', 0, 'Seed of the sensor noise (one stream per sensor)', '', 0,
+          2**31 - 1, read_only=True),
+    Param('wheel_noise_m', 0.0005, 'Std of the wheel displacement noise', 'm', 0.0, 1.0),
+    Param('wheel_velocity_noise_mps', 0.01, 'Std of the wheel velocity noise', 'm/s', 0.0,
+          10.0),
+    Param('deflection_noise_m', 0.0005, 'Std of the tyre deflection noise', 'm', 0.0, 1.0),
+    Param('deflection_velocity_noise_mps', 0.01, 'Std of the deflection rate noise', 'm/s',
+          0.0, 10.0),
+    Param('load_noise_n', 50.0, 'Std of the wheel load noise', 'N', 0.0, 1e5),
+    Param('pressure_noise_pa', 1000.0, 'Std of the tyre pressure noise', 'Pa', 0.0, 1e5),
+    Param('wheel_rate_hz', 200.0, 'Rate of sensors/wheel (simulated time)', 'Hz', 0.1, 1e4),
+    Param('deflection_rate_hz', 200.0, 'Rate of sensors/deflection', 'Hz', 0.1, 1e4),
+    Param('load_rate_hz', 200.0, 'Rate of sensors/load', 'Hz', 0.1, 1e4),
+    Param('pressure_rate_hz', 100.0, 'Rate of sensors/tyre_pressure', 'Hz', 0.1, 1e4),
+    Param('truth_rate_hz', 100.0, 'Rate of the ground_truth/* topics', 'Hz', 0.1, 1e4),
+    Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
+          60.0, read_only=True),
+]
+
+#: Rate parameters and the stream each one sets.
+RATES = {'wheel_rate_hz': 'wheel', 'deflection_rate_hz': 'deflection',
+         'load_rate_hz': 'load', 'pressure_rate_hz': 'pressure', 'truth_rate_hz': 'truth'}
+
+_PLANT_KEYS = ('soil_profile', 'soil_profile_file', 'nominal_pressure_kpa', 'nominal_load_n',
+               'soil_damping_pa_s_per_m', 'subsoil_compliance_fraction',
+               'soil_stiffness_kind', 'ctis_min_kpa', 'ctis_max_kpa', 'ctis_time_constant_s',
+               'ctis_max_rate_kpa_per_s')
+_LOAD_KEYS = ('load_scenario', 'load_n', 'load_initial_n', 'load_start_time_s',
+              'load_ramp_time_s', 'roughness_rms_n', 'roughness_components', 'roughness_seed')
+_COMMAND_KEYS = ('max_actuator_force_n', 'command_timeout_s', 'command_future_tolerance_s',
+                 'ctis_min_kpa', 'ctis_max_kpa')
+
+
+def _library(values, cache):
+    """Soil library for a profile-file value (the shipped one plus the optional file)."""
+    path = values['soil_profile_file']
+    try:
+        key = (path, os.stat(path).st_mtime_ns) if path else (path, None)
+    except OSError:
+        key = None   # unreadable: load_profiles raises with the file name
+    if key is None or key not in cache:
+        library = load_profiles()
+        if path:
+            library.update(load_profiles(path))
+        cache.clear()
+        cache[key] = library
+    return cache[key]
+
+
+def build_plant_config(values, library):
+    """PlantConfig from parameter values; raises ParameterError/ProfileError with a reason."""
+    name = values['soil_profile']
+    if name not in library:
+        where = values['soil_profile_file'] or default_profile_file()
+        raise ProfileError(f'soil_profile: {where}: unknown soil profile {name!r}; known '
+                           'profiles: ' + ', '.join(sorted(library)))
+    ctis = Ctis(pressure_min_kpa=values['ctis_min_kpa'], pressure_max_kpa=values['ctis_max_kpa'],
+                time_constant_s=values['ctis_time_constant_s'],
+                max_rate_kpa_per_s=values['ctis_max_rate_kpa_per_s'])
+    p = values['nominal_pressure_kpa']
+    if not ctis.pressure_min_kpa <= p <= ctis.pressure_max_kpa:
+        raise ParameterError(f'nominal_pressure_kpa = {p:g} is outside the CTIS range '
+                             f'[ctis_min_kpa = {ctis.pressure_min_kpa:g}, ctis_max_kpa = '
+                             f'{ctis.pressure_max_kpa:g}]')
+    options = IdentificationOptions(
+        subsoil_compliance_fraction=values['subsoil_compliance_fraction'],
+        damping_pa_s_per_m=values['soil_damping_pa_s_per_m'],
+        stiffness=values['soil_stiffness_kind'])
+    config = PlantConfig(soil=library[name], tyre=TYRES[values['tyre']], kind=values['plant'],
+                         pressure_kpa=p, nominal_load_n=values['nominal_load_n'],
+                         options=options, ctis=ctis)
+    config.nominal_elements()   # identification errors (e.g. a load beyond the tyre) now
+    return config
+
+
+def build_load(values):
+    """LoadScenario from parameter values."""
+    return LoadScenario(kind=values['load_scenario'], load_n=values['load_n'],
+                        initial_load_n=values['load_initial_n'],
+                        start_time_s=values['load_start_time_s'],
+                        ramp_time_s=values['load_ramp_time_s'],
+                        roughness_rms_n=values['roughness_rms_n'],
+                        roughness_components=values['roughness_components'],
+                        seed=values['roughness_seed'])
+
+
+class SimulatorNode(Node):
+    """Node ``simulator``: steps the plant, publishes sensors/truth/clock, obeys commands."""
+
+    def __init__(self, **kwargs):
+        super().__init__('simulator', **kwargs)
+        self._library_cache = {}
+        self.params = ParameterSet(self, SCHEMA, validate=self._validate,
+                                   on_change=self._on_change)
+        v = self.params.values
+        self.dt = float(v['internal_step_s'])
+        self.dt_ns = int(round(self.dt * NS))
+        self.steps = 0
+        self._frame = v['frame_id']
+        self._clock_mode = bool(v['publish_clock'])
+        self._carry = 0.0
+        self._terrain_changes = 0
+        self._last_terrain_error = ''
+        self._overruns = 0
+        self._ticks = 0
+        self._elements_key = None
+        self._elements = None
+
+        library = _library(v, self._library_cache)
+        self.plant = Plant(build_plant_config(v, library))
+        self.load = build_load(v)
+        self.terrain = TerrainSequence(v['terrain_sequence'] or (), known=library)
+        self._noise = noise_streams(v['noise_seed'])
+        self._set_noise(v)
+        self._dividers = {stream: RateDivider(v[key], self.dt) for key, stream in RATES.items()}
+        self.force_channel = CommandChannel('actuator force', -v['max_actuator_force_n'],
+                                            v['max_actuator_force_n'], v['command_timeout_s'],
+                                            v['command_future_tolerance_s'])
+        self.pressure_channel = CommandChannel(
+            'pressure setpoint', v['ctis_min_kpa'] * 1e3, v['ctis_max_kpa'] * 1e3,
+            v['command_timeout_s'], v['command_future_tolerance_s'])
+        self.actuation = v['actuation']
+
+        # Publishers (interfaces.py is the contract) and preallocated messages.
+        def pub(spec):
+            return self.create_publisher(spec[1], spec[0], spec[2])
+        self._pub = {
+            'wheel': pub(itf.WHEEL_SENSOR), 'deflection': pub(itf.DEFLECTION_SENSOR),
+            'load': pub(itf.LOAD_SENSOR), 'pressure': pub(itf.PRESSURE_SENSOR),
+            'truth_state': pub(itf.TRUTH_STATE), 'truth_sinkage': pub(itf.TRUTH_SINKAGE),
+            'truth_deflection': pub(itf.TRUTH_DEFLECTION),
+            'truth_stiffness': pub(itf.TRUTH_STIFFNESS),
+            'truth_pressure': pub(itf.TRUTH_PRESSURE), 'diagnostics': pub(itf.DIAGNOSTICS),
+        }
+        if self._clock_mode:
+            self._pub['clock'] = pub(itf.CLOCK)
+            self._clock_msg = itf.CLOCK[1]()
+        stamp = conv.ns_to_stamp(0)
+        self._msg = {
+            'wheel': conv.make_joint_state(stamp, ['wheel'], [0.0], [0.0]),
+            'deflection': conv.make_joint_state(stamp, ['tyre_deflection'], [0.0], [0.0]),
+            'load': conv.make_force(stamp, self._frame, 0.0),
+            'pressure': conv.make_pressure(stamp, self._frame, 0.0),
+            'truth_state': conv.make_joint_state(stamp, itf.MASS_NAMES, [0.0] * 3, [0.0] * 3),
+            'truth_sinkage': conv.make_scalar(stamp, self._frame, 0.0),
+            'truth_deflection': conv.make_scalar(stamp, self._frame, 0.0),
+            'truth_stiffness': conv.make_scalar(stamp, self._frame, 0.0),
+            'truth_pressure': conv.make_pressure(stamp, self._frame, 0.0),
+        }
+        for msg in self._msg.values():
+            msg.header.frame_id = self._frame
+
+        self.create_subscription(itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0],
+                                 self._on_force_command, itf.FORCE_COMMAND[2])
+        self.create_subscription(itf.PRESSURE_COMMAND[1], itf.PRESSURE_COMMAND[0],
+                                 self._on_pressure_command, itf.PRESSURE_COMMAND[2])
+
+        # Wall-clock timers (steady clock: they run even when use_sim_time is set).
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._period = float(v['update_period_s'])
+        self._timer = self.create_timer(self._period, self._on_timer, clock=steady)
+        self._diag_timer = self.create_timer(v['diagnostics_period_s'],
+                                             self.publish_diagnostics, clock=steady)
+        self._diag_mark = (time.monotonic(), 0, 0)
+        self._rates = (0.0, 0.0)
+        self.get_logger().info(
+            f'simulator: plant {v["plant"]}, soil {v["soil_profile"]}, tyre {v["tyre"]}, '
+            f'actuation {self.actuation}, step {self.dt * 1e3:g} ms, real-time factor '
+            f'{v["real_time_factor"]:g}, clock {"published" if self._clock_mode else "node"}')
+
+    # -- parameters -----------------------------------------------------------------------
+    def _validate(self, values):
+        """Cross-parameter check of a candidate parameter set; None or a reason."""
+        try:
+            library = _library(values, self._library_cache)
+            build_plant_config(values, library)
+            build_load(values)
+            TerrainSequence(values['terrain_sequence'] or (), known=library)
+            step_rate = 1.0 / values['internal_step_s']
+            for key in RATES:
+                if values[key] > step_rate * (1 + 1e-9):
+                    return (f'{key} = {values[key]:g} is above the internal step rate '
+                            f'{step_rate:g} Hz (1 / internal_step_s)')
+        except (ParameterError, ProfileError) as exc:
+            return str(exc)
+        return None
+
+    def _on_change(self, changed):
+        """Apply accepted parameter changes (validated as a whole before)."""
+        v = self.params.values
+        if any(key in changed for key in _PLANT_KEYS):
+            old = self.plant.config
+            config = build_plant_config(v, _library(v, self._library_cache))
+            self.plant.set_config(config)
+            if 'nominal_pressure_kpa' in changed and self.actuation != 'pressure':
+                self.plant.pressure_kpa = config.ctis.clamp(v['nominal_pressure_kpa'])
+            self.plant.pressure_kpa = config.ctis.clamp(self.plant.pressure_kpa)
+            if old.soil.name != config.soil.name:
+                self._terrain_changes += 1
+                self.get_logger().info(f'terrain change at t = {self.sim_time_s:.3f} s: '
+                                       f'{old.soil.name} -> {config.soil.name}')
+        if any(key in changed for key in _LOAD_KEYS):
+            self.load = build_load(v)
+        if 'terrain_sequence' in changed:
+            self.terrain = TerrainSequence(v['terrain_sequence'] or (),
+                                           known=_library(v, self._library_cache))
+            self.terrain.skip_until(self.sim_time_s)
+        if any(key in changed for key in _COMMAND_KEYS):
+            self.force_channel.configure(-v['max_actuator_force_n'], v['max_actuator_force_n'],
+                                         v['command_timeout_s'],
+                                         v['command_future_tolerance_s'])
+            self.pressure_channel.configure(v['ctis_min_kpa'] * 1e3, v['ctis_max_kpa'] * 1e3,
+                                            v['command_timeout_s'],
+                                            v['command_future_tolerance_s'])
+        for key, stream in RATES.items():
+            if key in changed:
+                self._dividers[stream].set_rate(v[key])
+        if 'actuation' in changed and changed['actuation'] != self.actuation:
+            self.get_logger().info(f'actuation {self.actuation} -> {changed["actuation"]}')
+            self.actuation = changed['actuation']
+        self._set_noise(v)
+
+    def _set_noise(self, v):
+        self._std = (v['wheel_noise_m'], v['wheel_velocity_noise_mps'], v['deflection_noise_m'],
+                     v['deflection_velocity_noise_mps'], v['load_noise_n'],
+                     v['pressure_noise_pa'])
+
+    # -- time -----------------------------------------------------------------------------
+    @property
+    def sim_time_ns(self):
+        """Simulated time in ns (internal steps done times the step)."""
+        return self.steps * self.dt_ns
+
+    @property
+    def sim_time_s(self):
+        """Simulated time in s."""
+        return self.steps * self.dt
+
+    def now_ns(self):
+        """The time commands are judged against: simulated time with /clock, else node clock."""
+        if self._clock_mode:
+            return self.sim_time_ns
+        return self.get_clock().now().nanoseconds
+
+    # -- commands -------------------------------------------------------------------------
+    def _on_force_command(self, msg):
+        channel = self.force_channel
+        try:
+            value = conv.read_force(msg)
+        except conv.MessageError as exc:
+            channel.reject(exc.reason, str(exc))
+            return
+        channel.offer(value, conv.stamp_to_ns(msg.header.stamp), self.now_ns())
+
+    def _on_pressure_command(self, msg):
+        channel = self.pressure_channel
+        try:
+            value = conv.read_pressure(msg)
+        except conv.MessageError as exc:
+            channel.reject(exc.reason, str(exc))
+            return
+        channel.offer(value, conv.stamp_to_ns(msg.header.stamp), self.now_ns())
+
+    def _actuator(self, now_ns):
+        """(force N, pressure setpoint kPa or None) for the next step, after the watchdog."""
+        force = self.force_channel.current(now_ns)
+        setpoint = self.pressure_channel.current(now_ns)
+        if self.actuation == 'force':
+            return (0.0 if force is None else force), None
+        if self.actuation == 'pressure':
+            return 0.0, (None if setpoint is None else setpoint * 1e-3)
+        return 0.0, None
+
+    # -- stepping -------------------------------------------------------------------------
+    def _on_timer(self):
+        if self.params.values['paused']:
+            return
+        start = time.perf_counter()
+        self._carry += self._period * self.params.values['real_time_factor'] / self.dt
+        n = int(self._carry)
+        self._carry -= n
+        if n:
+            self.advance(n)
+        self._ticks += 1
+        if time.perf_counter() - start > self._period:
+            self._overruns += 1
+
+    def advance(self, n):
+        """Advance the plant by ``n`` internal steps, publishing every sample that falls due."""
+        n = int(n)
+        if n <= 0:
+            return
+        dt, i0 = self.dt, self.steps
+        # Load at the start of each step (held over it, as core.simulation.simulate does) and
+        # at the end of the last one (what the load cell reads at the last stamp).
+        loads = np.asarray(self.load((i0 + np.arange(n + 1)) * dt), dtype=float).tolist()
+        if self._clock_mode:
+            base_ns, step_ns = 0, self.dt_ns
+        else:
+            # Node clock: the n samples are spread back over the wall time they represent.
+            rtf = self.params.values['real_time_factor']
+            step_ns = self.dt_ns / rtf
+            base_ns = self.get_clock().now().nanoseconds - (i0 + n) * step_ns
+        plant, terrain = self.plant, self.terrain
+        div = self._dividers
+        wheel, defl, load_div = div['wheel'], div['deflection'], div['load']
+        pres, truth = div['pressure'], div['truth']
+        for k in range(n):
+            i = i0 + k
+            if terrain.next_time_s <= i * dt + 1e-12:
+                self._scripted_terrain(terrain.due(i * dt))
+            force, setpoint = self._actuator(i * self.dt_ns if self._clock_mode
+                                             else int(base_ns + i * step_ns))
+            plant.step(dt, loads[k], force, setpoint)
+            self.steps = i + 1
+            stamp = None
+            if wheel.tick():
+                stamp = self._stamp(base_ns, step_ns)
+                self._publish_wheel(stamp)
+            if defl.tick():
+                stamp = stamp or self._stamp(base_ns, step_ns)
+                self._publish_deflection(stamp)
+            if load_div.tick():
+                stamp = stamp or self._stamp(base_ns, step_ns)
+                self._publish_load(stamp, loads[k + 1])
+            if pres.tick():
+                stamp = stamp or self._stamp(base_ns, step_ns)
+                self._publish_pressure(stamp)
+            if truth.tick():
+                stamp = stamp or self._stamp(base_ns, step_ns)
+                self._publish_truth(stamp, loads[k])
+        if self._clock_mode:
+            self._clock_msg.clock = conv.ns_to_stamp(self.sim_time_ns)
+            self._pub['clock'].publish(self._clock_msg)
+
+    def _stamp(self, base_ns, step_ns):
+        return conv.ns_to_stamp(base_ns + self.steps * step_ns)
+
+    def _scripted_terrain(self, profiles):
+        """Apply scripted terrain changes through the parameter (so it shows in param get)."""
+        for profile in profiles:
+            result = self.set_parameters([Parameter('soil_profile', value=profile)])[0]
+            if not result.successful:
+                self._last_terrain_error = result.reason
+                self.get_logger().error(f'scripted terrain change to {profile!r} failed: '
+                                        f'{result.reason}')
+
+    # -- publishing -----------------------------------------------------------------------
+    def _publish_wheel(self, stamp):
+        x, noise, std = self.plant.x, self._noise, self._std
+        msg = self._msg['wheel']
+        msg.header.stamp = stamp
+        msg.position = [x[0] + noise['wheel_position'].sample(std[0])]
+        msg.velocity = [x[3] + noise['wheel_velocity'].sample(std[1])]
+        self._pub['wheel'].publish(msg)
+
+    def _publish_deflection(self, stamp):
+        x, noise, std = self.plant.x, self._noise, self._std
+        msg = self._msg['deflection']
+        msg.header.stamp = stamp
+        msg.position = [x[0] - x[1] + noise['deflection_position'].sample(std[2])]
+        msg.velocity = [x[3] - x[4] + noise['deflection_velocity'].sample(std[3])]
+        self._pub['deflection'].publish(msg)
+
+    def _publish_load(self, stamp, load_n):
+        msg = self._msg['load']
+        msg.header.stamp = stamp
+        msg.wrench.force.z = load_n + self._noise['load'].sample(self._std[4])
+        self._pub['load'].publish(msg)
+
+    def _publish_pressure(self, stamp):
+        msg = self._msg['pressure']
+        std = self._std[5]
+        msg.header.stamp = stamp
+        msg.fluid_pressure = self.plant.pressure_kpa * 1e3 + self._noise['pressure'].sample(std)
+        msg.variance = std * std
+        self._pub['pressure'].publish(msg)
+
+    def elements(self):
+        """Model elements at the current state (cached while patch and pressure are unchanged)."""
+        plant = self.plant
+        key = (id(plant.config), plant.pressure_kpa, plant.patch_deflection_m)
+        if key != self._elements_key:
+            self._elements = plant.elements()
+            self._elements_key = key
+        return self._elements
+
+    def _publish_truth(self, stamp, load_n):
+        x = self.plant.x
+        e = self.elements()
+        m = self._msg
+        tyre = e.kt * (x[0] - x[1]) + e.ct * (x[3] - x[4])
+        soil = e.ks * (x[1] - x[2]) + e.cs * (x[4] - x[5])
+        subsoil = e.kss * x[2] + e.css * x[5]
+        msg = m['truth_state']
+        msg.header.stamp = stamp
+        msg.position = [x[0], x[1], x[2]]
+        msg.velocity = [x[3], x[4], x[5]]
+        msg.effort = [tyre, soil, subsoil]
+        self._pub['truth_state'].publish(msg)
+        for key, value in (('truth_sinkage', x[1]), ('truth_deflection', x[0] - x[1]),
+                           ('truth_stiffness', e.soil_stiffness)):
+            msg = m[key]
+            msg.header.stamp = stamp
+            msg.vector.x = float(value)
+            self._pub[key].publish(msg)
+        msg = m['truth_pressure']
+        msg.header.stamp = stamp
+        msg.fluid_pressure = self.plant.pressure_kpa * 1e3
+        self._pub['truth_pressure'].publish(msg)
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def diagnostic_status(self):
+        """The node's DiagnosticStatus (level, message, key/values)."""
+        v = self.params.values
+        now = time.monotonic()
+        t0, steps0, sim0 = self._diag_mark
+        if now > t0:
+            self._rates = ((self.steps - steps0) / (now - t0),
+                           (self.sim_time_ns - sim0) / NS / (now - t0))
+        self._diag_mark = (now, self.steps, self.sim_time_ns)
+        publishers = {'force': self.count_publishers(itf.FORCE_COMMAND[0]),
+                      'pressure': self.count_publishers(itf.PRESSURE_COMMAND[0])}
+        problems = []
+        for name, count in publishers.items():
+            if count > 1:
+                problems.append(f'{count} publishers on the {name} command topic')
+        active = {'force': self.force_channel, 'pressure': self.pressure_channel}.get(
+            self.actuation)
+        if active is not None and active.state == 'timeout':
+            problems.append(f'{self.actuation} command timed out (watchdog: passive)')
+        if self._last_terrain_error:
+            problems.append(f'scripted terrain change failed: {self._last_terrain_error}')
+        values = {
+            'sim_time_s': self.sim_time_s, 'steps': self.steps,
+            'achieved_step_rate_hz': float(self._rates[0]),
+            'achieved_real_time_factor': float(self._rates[1]),
+            'real_time_factor': float(v['real_time_factor']), 'overruns': self._overruns,
+            'ticks': self._ticks, 'paused': v['paused'], 'plant': v['plant'],
+            'tyre': v['tyre'], 'soil_profile': self.plant.config.soil.name,
+            'terrain_changes': self._terrain_changes,
+            'pending_terrain_changes': len(self.terrain.pending),
+            'actuation': self.actuation, 'tyre_pressure_kpa': float(self.plant.pressure_kpa),
+            'load_n': float(self.load(self.sim_time_s)),
+            'sinkage_m': self.plant.sinkage_m, 'deflection_m': self.plant.deflection_m,
+        }
+        for name, channel in (('force', self.force_channel),
+                              ('pressure', self.pressure_channel)):
+            values[f'{name}_command_publishers'] = publishers[name]
+            values[f'{name}_command_watchdog'] = channel.state
+            values[f'{name}_command_accepted'] = channel.accepted
+            values[f'{name}_command_timeouts'] = channel.timeouts
+            values[f'{name}_command_rejected'] = channel.rejected_total
+            for reason in REJECTION_REASONS:
+                values[f'{name}_command_rejected_{reason}'] = channel.rejections[reason]
+            values[f'{name}_command_last_rejection'] = channel.last_reason
+        values['parameter_rejections'] = self.params.rejections
+        values['last_parameter_rejection'] = self.params.last_rejection
+        level = 'warn' if problems else 'ok'
+        message = '; '.join(problems) if problems else 'running'
+        return conv.make_status(f'{self.get_name()}: simulator',
+                                self.get_fully_qualified_name(), level, message, values)
+
+    def publish_diagnostics(self):
+        """Publish /diagnostics (called by the ~1 Hz wall timer)."""
+        status = self.diagnostic_status()
+        stamp = conv.ns_to_stamp(self.now_ns())
+        self._pub['diagnostics'].publish(conv.make_diagnostics(stamp, [status]))
+        return status
+
+
+def main(args=None):
+    """Entry point of ``ros2 run tyre_soil_ros simulator``."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SimulatorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterError, ProfileError) as exc:
+        # Invalid parameters at start-up (the message names parameter, file, profile, key).
+        rclpy.logging.get_logger('simulator').fatal(str(exc))
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
