@@ -270,7 +270,8 @@ class PressureMapping:
     Under load F at the nominal pressure p0 the tyre deflects (F - fa) / Kt(p0) with the
     actuator; the pressure p that gives the same deflection with no force satisfies
     F / Kt(p) = (F - fa) / Kt(p0), i.e. Kt(p) = Kt(p0) F / (F - fa), inverted with the
-    tyre's affine Kt(p) (DATASHEET section 5) and clamped to the CTIS range. For
+    tyre's Kt(p) (DATASHEET section 5; monotone, inverted by bisection), clamped to the
+    CTIS range. For
     F - fa <= 0 (the actuator would lift the whole load) or F below ``min_load_n`` the
     mapping is undefined and the maximum (respectively the nominal) pressure is returned.
     """
@@ -286,8 +287,24 @@ class PressureMapping:
         check('PressureMapping', 'min_load_n', self.min_load_n, 0.0, 1e7, low_open=True)
 
     def _kt(self, pressure_kpa):
-        return self.tyre.kt_ref_n_per_m + self.tyre.kt_slope_n_per_m_per_kpa * (
-            pressure_kpa - self.tyre.pressure_ref_kpa)
+        tyre = self.tyre
+        return tyre.stiffness(min(max(pressure_kpa, tyre.pressure_min_kpa),
+                                  tyre.pressure_max_kpa))
+
+    def _invert_kt(self, kt):
+        """Pressure with Kt(p) = kt inside the tyre's validity range (Kt increasing in p)."""
+        lo, hi = self.tyre.pressure_min_kpa, self.tyre.pressure_max_kpa
+        if kt <= self._kt(lo):
+            return lo
+        if kt >= self._kt(hi):
+            return hi
+        for _ in range(40):   # bisection: 2^-40 of the range
+            mid = 0.5 * (lo + hi)
+            if self._kt(mid) < kt:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
 
     def pressure_kpa(self, force_n, load_n):
         """Equivalent pressure setpoint (kPa), clamped to the CTIS limits."""
@@ -298,11 +315,7 @@ class PressureMapping:
         if load_n - force_n <= 0.0:
             return self.ctis.pressure_max_kpa
         kt = self._kt(self.nominal_pressure_kpa) * load_n / (load_n - force_n)
-        slope = self.tyre.kt_slope_n_per_m_per_kpa
-        if slope <= 0.0:   # Kt does not depend on pressure: hold the nominal pressure
-            return self.ctis.clamp(self.nominal_pressure_kpa)
-        p = self.tyre.pressure_ref_kpa + (kt - self.tyre.kt_ref_n_per_m) / slope
-        return self.ctis.clamp(p)
+        return self.ctis.clamp(self._invert_kt(kt))
 
     def force_n(self, pressure_kpa, load_n):
         """Inverse: the force equivalent of a pressure, fa = F (1 - Kt(p0) / Kt(p))."""
@@ -310,7 +323,7 @@ class PressureMapping:
 
     def force_limits(self, load_n):
         """Force range that maps inside the CTIS pressure range at load F (None if F small)."""
-        if load_n < self.min_load_n or self.tyre.kt_slope_n_per_m_per_kpa <= 0.0:
+        if load_n < self.min_load_n:
             return None
         return (self.force_n(self.ctis.pressure_min_kpa, load_n),
                 self.force_n(self.ctis.pressure_max_kpa, load_n))
