@@ -10,4 +10,4 @@ class ParameterError(ValueError):
 
 
 class ProfileError(ValueError):
-    """A soil-profile file or one of its entries is invalid (the message names file, profile, key)."""
+    """A soil-profile file or one of its entries is invalid (names file, profile and key)."""

@@ -83,38 +83,39 @@ def _nonneg(high=None):
     return (0.0, high, False, False)
 
 
+#: FEDA 335/65R22.5 pressure table (Project Chrono vehicle data, DATASHEET section 5).
+FEDA_PRESSURES_KPA = (276.0, 414.0, 483.0, 655.0)
+FEDA_KT_N_PER_M = (406_520.0, 565_190.0, 644_520.0, 848_550.0)
+FEDA_CT_NS_PER_M = (637.6, 751.8, 802.8, 921.2)
+
+
 @dataclass(frozen=True)
 class Tyre(_Validated):
-    """A wheel: tyre plus rim, with stiffness and damping affine in inflation pressure.
+    """A wheel: tyre plus rim, with radial stiffness and damping tabulated against pressure.
 
-    ``Kt(p) = kt_ref_n_per_m + kt_slope_n_per_m_per_kpa * (p - pressure_ref_kpa)`` and the same
-    for Ct. Defaults: FEDA 335/65R22.5 (Project Chrono), reference point 276 kPa with
-    Kt = 406 520 N/m, Ct = 637.6 N s/m; slopes from the linear fit over 276-655 kPa
-    (DATASHEET section 5: 1.166 kN/m and 0.745 N s/m per kPa).
+    Kt(p) and Ct(p) interpolate the table linearly between its points and extrapolate with
+    the slope of the nearest end segment, down to ``pressure_min_kpa`` and up to
+    ``pressure_max_kpa``. Defaults: FEDA 335/65R22.5 (Project Chrono; the linear fit of the
+    table is Kt = 83.7 kN/m + 1.166 kN/m per kPa, Ct = 438 + 0.745 p N s/m, DATASHEET 5).
     """
 
     name: str = 'FEDA 335/65R22.5'
     mass_kg: float = 74.2                 # tyre 55.4 kg + rim 18.8 kg
     radius_m: float = 0.4987              # unloaded radius R0
     width_m: float = 0.335                # section width b
-    pressure_ref_kpa: float = 276.0
-    kt_ref_n_per_m: float = 406_520.0
-    ct_ref_ns_per_m: float = 637.6
-    kt_slope_n_per_m_per_kpa: float = 1166.0
-    ct_slope_ns_per_m_per_kpa: float = 0.745
-    nominal_load_n: float = 16_929.0      # Chrono's nominal load at the reference pressure
-    pressure_min_kpa: float = 60.0        # validity range of Kt(p), Ct(p) (and CTIS limits)
+    pressure_ref_kpa: float = 276.0       # default operating pressure
+    nominal_load_n: float = 16_929.0      # Chrono's nominal load at 276 kPa
+    pressure_min_kpa: float = 60.0        # validity range of Kt(p), Ct(p)
     pressure_max_kpa: float = 700.0
+    pressure_table_kpa: tuple = FEDA_PRESSURES_KPA
+    kt_table_n_per_m: tuple = FEDA_KT_N_PER_M
+    ct_table_ns_per_m: tuple = FEDA_CT_NS_PER_M
 
     _BOUNDS = {
         'mass_kg': _pos(1e4),
         'radius_m': _pos(5.0),
         'width_m': _pos(3.0),
         'pressure_ref_kpa': _pos(2000.0),
-        'kt_ref_n_per_m': _pos(1e9),
-        'ct_ref_ns_per_m': _nonneg(1e7),
-        'kt_slope_n_per_m_per_kpa': _nonneg(1e7),
-        'ct_slope_ns_per_m_per_kpa': _nonneg(1e5),
         'nominal_load_n': _pos(1e7),
         'pressure_min_kpa': _pos(2000.0),
         'pressure_max_kpa': _pos(2000.0),
@@ -126,41 +127,96 @@ class Tyre(_Validated):
             raise ParameterError(
                 f'Tyre.pressure_min_kpa = {self.pressure_min_kpa:g} must be below '
                 f'Tyre.pressure_max_kpa = {self.pressure_max_kpa:g}')
-        # Kt and Ct must stay positive over the whole validity range.
+        tables = (self.pressure_table_kpa, self.kt_table_n_per_m, self.ct_table_ns_per_m)
+        if len({len(t) for t in tables}) != 1 or len(self.pressure_table_kpa) < 2:
+            raise ParameterError(
+                'Tyre pressure, Kt and Ct tables must have the same length (at least 2); got '
+                + ', '.join(str(len(t)) for t in tables))
+        for name, table in zip(('pressure_table_kpa', 'kt_table_n_per_m', 'ct_table_ns_per_m'),
+                               tables):
+            for value in table:
+                check('Tyre', name, value, 0.0, 1e9, low_open=name != 'ct_table_ns_per_m')
+        if any(b <= a for a, b in zip(self.pressure_table_kpa, self.pressure_table_kpa[1:])):
+            raise ParameterError('Tyre.pressure_table_kpa must be strictly increasing')
+        check('Tyre', 'pressure_ref_kpa', self.pressure_ref_kpa, self.pressure_min_kpa,
+              self.pressure_max_kpa)
         low = self.pressure_min_kpa
         if self.stiffness(low) <= 0.0 or self.damping(low) < 0.0:
             raise ParameterError(
                 f'Tyre Kt(p) or Ct(p) is not positive at pressure_min_kpa = {low:g}; '
-                'lower the slopes or raise the minimum pressure')
+                'raise the minimum pressure')
 
-    def _pressure(self, pressure_kpa):
-        return check('Tyre', 'pressure_kpa', pressure_kpa, self.pressure_min_kpa,
-                     self.pressure_max_kpa)
+    def _lookup(self, table, pressure_kpa):
+        if pressure_kpa is None:
+            pressure_kpa = self.pressure_ref_kpa
+        p = check('Tyre', 'pressure_kpa', pressure_kpa, self.pressure_min_kpa,
+                  self.pressure_max_kpa)
+        ps = self.pressure_table_kpa
+        i = 0 if p <= ps[0] else len(ps) - 2 if p >= ps[-1] else (
+            next(k for k in range(len(ps) - 1) if ps[k] <= p <= ps[k + 1]))
+        slope = (table[i + 1] - table[i]) / (ps[i + 1] - ps[i])
+        return table[i] + slope * (p - ps[i])
 
     def stiffness(self, pressure_kpa=None):
         """Radial stiffness Kt in N/m at ``pressure_kpa`` (default: the reference pressure)."""
-        if pressure_kpa is None:
-            return self.kt_ref_n_per_m
-        dp = self._pressure(pressure_kpa) - self.pressure_ref_kpa
-        return self.kt_ref_n_per_m + self.kt_slope_n_per_m_per_kpa * dp
+        return self._lookup(self.kt_table_n_per_m, pressure_kpa)
 
     def damping(self, pressure_kpa=None):
         """Radial damping Ct in N s/m at ``pressure_kpa`` (default: the reference pressure)."""
-        if pressure_kpa is None:
-            return self.ct_ref_ns_per_m
-        dp = self._pressure(pressure_kpa) - self.pressure_ref_kpa
-        return self.ct_ref_ns_per_m + self.ct_slope_ns_per_m_per_kpa * dp
+        return self._lookup(self.ct_table_ns_per_m, pressure_kpa)
+
+    # Affine approximation about the reference pressure (local slope of the table).
+    @property
+    def kt_ref_n_per_m(self):
+        """Kt at the reference pressure, N/m."""
+        return self.stiffness()
+
+    @property
+    def ct_ref_ns_per_m(self):
+        """Ct at the reference pressure, N s/m."""
+        return self.damping()
+
+    @property
+    def kt_slope_n_per_m_per_kpa(self):
+        """dKt/dp of the table segment at the reference pressure, N/m per kPa."""
+        p = self.pressure_ref_kpa
+        return (self.stiffness(min(p + 1.0, self.pressure_max_kpa))
+                - self.stiffness(max(p - 1.0, self.pressure_min_kpa))) / 2.0
+
+    @property
+    def ct_slope_ns_per_m_per_kpa(self):
+        """dCt/dp of the table segment at the reference pressure, N s/m per kPa."""
+        p = self.pressure_ref_kpa
+        return (self.damping(min(p + 1.0, self.pressure_max_kpa))
+                - self.damping(max(p - 1.0, self.pressure_min_kpa))) / 2.0
+
+    def pressure_for_stiffness(self, kt_n_per_m):
+        """Inverse of Kt(p) (monotone table): the pressure in kPa with that stiffness,
+        clamped to [pressure_min_kpa, pressure_max_kpa]."""
+        lo, hi = self.pressure_min_kpa, self.pressure_max_kpa
+        if kt_n_per_m <= self.stiffness(lo):
+            return lo
+        if kt_n_per_m >= self.stiffness(hi):
+            return hi
+        for _ in range(60):                   # bisection: 2^-60 of the range
+            mid = 0.5 * (lo + hi)
+            if self.stiffness(mid) < kt_n_per_m:
+                lo = mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
 
 
 #: The FEDA tyre of the DATASHEET reference case.
 FEDA = Tyre()
 
-#: HMMWV tyre (Project Chrono data, DATASHEET section 5); Kt, Ct at its rated pressure,
-#: pressure dependence not published: the FEDA slopes scaled by Kt are used.
+#: HMMWV tyre (Project Chrono data, DATASHEET section 5): Kt 326 332 N/m, Ct 3 484 N s/m at its
+#: rated pressure (taken as 276 kPa); its pressure dependence is not published, so the FEDA
+#: table shape is scaled to those values [assumption].
 HMMWV = Tyre(name='HMMWV 37x12.5R16.5', mass_kg=37.6, radius_m=0.464, width_m=0.318,
-             pressure_ref_kpa=276.0, kt_ref_n_per_m=326_332.0, ct_ref_ns_per_m=3484.0,
-             kt_slope_n_per_m_per_kpa=1166.0 * 326_332.0 / 406_520.0,
-             ct_slope_ns_per_m_per_kpa=0.745 * 3484.0 / 637.6, nominal_load_n=12_000.0)
+             nominal_load_n=12_000.0,
+             kt_table_n_per_m=tuple(k * 326_332.0 / 406_520.0 for k in FEDA_KT_N_PER_M),
+             ct_table_ns_per_m=tuple(c * 3484.0 / 637.6 for c in FEDA_CT_NS_PER_M))
 
 TYRES = {'feda': FEDA, 'hmmwv': HMMWV}
 

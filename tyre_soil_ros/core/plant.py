@@ -39,7 +39,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ParameterError
-from .model import discretise, state_matrices, STATE_NAMES
+from .model import discretise, state_matrices, STATE_NAMES, static_state
 from .params import check, ModelElements, Soil, Tyre
 from .soil import (contact_length, identify, IdentificationOptions, split_soil_stiffness)
 
@@ -214,6 +214,15 @@ class Plant:
             min(max(p, tyre.pressure_min_kpa), tyre.pressure_max_kpa))
         return max(load_n / kt, self._config.min_deflection_m)
 
+    def static_state(self, load_n, force_n=0.0):
+        """Equilibrium state under constant F and fa at the current pressure and config.
+
+        Pressure plant: with the patch converged to F / Kt(p), so Zs is Bekker's sinkage of
+        that patch. Paper plant: the linear statics F (1/Ks + 1/Kss).
+        """
+        d = self.static_patch_deflection(load_n) if self._config.kind == 'pressure' else None
+        return static_state(self.elements(d), load_n, force_n)
+
     def derivative(self, state, load_n, force_n=0.0, pressure_kpa=None):
         """d/dt of [x (6), patch deflection] at fixed pressure (for solve_ivp comparisons)."""
         x, d = state[:6], state[6]
@@ -239,7 +248,7 @@ class Plant:
         return self.elements().soil_stiffness
 
     # -- stepping -----------------------------------------------------------------------
-    def _transition(self, dt):
+    def _transition(self, dt, patch_deflection_m):
         cfg = self._config
         if cfg.kind == 'paper':
             key = (dt, self.pressure_kpa)
@@ -250,13 +259,13 @@ class Plant:
                 cached = discretise(*state_matrices(self.elements()), dt)
                 self._cache[key] = cached
             return cached
-        d, p = self.patch_deflection_m, self.pressure_kpa
+        d, p = patch_deflection_m, self.pressure_kpa
         frozen = self._frozen
         tol = cfg.refresh_tolerance
         if (frozen is None or frozen[0] != dt
                 or abs(d - frozen[1]) > tol * max(abs(frozen[1]), cfg.min_deflection_m)
                 or abs(p - frozen[2]) > tol * frozen[2]):
-            a, b = state_matrices(self.elements())
+            a, b = state_matrices(self.elements(d))
             aug = np.zeros((8, 8))
             aug[:6, :6] = a * dt
             aug[:6, 6:] = b * dt
@@ -270,16 +279,20 @@ class Plant:
         ``pressure_setpoint_kpa`` (pressure actuation) moves the tyre pressure through the
         CTIS lag; ``None`` holds the pressure.
         """
-        ad, bd = self._transition(dt)
+        cfg = self._config
+        if cfg.kind == 'pressure':
+            # Exact solution of the first-order patch lag towards F / Kt(p) (input held over
+            # dt); the coefficients are frozen at its mid-step value (second order in dt).
+            target = self.static_patch_deflection(load_n)
+            gap = self.patch_deflection_m - target
+            mid = target + gap * math.exp(-0.5 * dt / cfg.patch_time_constant_s)
+            ad, bd = self._transition(dt, mid)
+            self.patch_deflection_m = target + gap * math.exp(-dt / cfg.patch_time_constant_s)
+        else:
+            ad, bd = self._transition(dt, self.patch_deflection_m)
         self.x = ad @ self.x + bd @ np.array([load_n, force_n])
         if pressure_setpoint_kpa is not None:
-            self.pressure_kpa = self._config.ctis.step(self.pressure_kpa,
-                                                       pressure_setpoint_kpa, dt)
-        if self._config.kind == 'pressure':
-            # Exact step of the first-order patch lag towards F / Kt(p) (input held over dt).
-            target = self.static_patch_deflection(load_n)
-            decay = math.exp(-dt / self._config.patch_time_constant_s)
-            self.patch_deflection_m = target + (self.patch_deflection_m - target) * decay
+            self.pressure_kpa = cfg.ctis.step(self.pressure_kpa, pressure_setpoint_kpa, dt)
         self.time_s += dt
         return self.x
 

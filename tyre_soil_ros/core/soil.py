@@ -1,4 +1,4 @@
-"""Soil identification: from a Bekker soil, a tyre at a pressure and a load to Ks, Kss, Cs, Ms, Mss.
+"""Soil identification: a Bekker soil, a tyre at a pressure and a load give Ks, Kss, Cs, Ms, Mss.
 
 The chain (DATASHEET sections 3-4):
 

@@ -1,0 +1,1 @@
+"""Offline tools behind the tyre-soil command line (figures, tuning)."""
