@@ -58,6 +58,14 @@ FORCE_COMMAND = ('command/actuator_force', WrenchStamped, RELIABLE)
 #: FluidPressure: fluid_pressure = inflation-pressure setpoint (Pa, gauge), variance 0.
 PRESSURE_COMMAND = ('command/tyre_pressure', FluidPressure, RELIABLE)
 
+# -- controller: its own state, for plotting ---------------------------------------------------
+#: JointState, names CONTROLLER_STATE_NAMES, values in ``position`` (velocity/effort 0):
+#: error (m), p/i/d/feedforward/output (N), pressure_setpoint (Pa), and flags as 0/1:
+#: limited (output at a limit or rate limit), safe_state, automatic, target_mode.
+CONTROLLER_STATE = ('controller/state', JointState, RELIABLE)
+CONTROLLER_STATE_NAMES = ('error', 'p', 'i', 'd', 'feedforward', 'output', 'pressure_setpoint',
+                          'limited', 'safe_state', 'automatic', 'target_mode')
+
 # -- global ---------------------------------------------------------------------------------
 DIAGNOSTICS = ('/diagnostics', DiagnosticArray, RELIABLE)
 CLOCK = ('/clock', Clock, RELIABLE)
