@@ -1,0 +1,51 @@
+"""Launch the pressure-adaptation loop (simulator, estimator, controller) on a Jazzy install.
+
+    ros2 launch tyre_soil_ros pressure_adaptation.launch.py soil:=paper_dense_sand \
+        plant:=pressure actuation:=pressure namespace:=/wheel_fl use_sim_time:=false
+
+The same three processes as the venv ``bringup`` executable, each with its parameter file from
+share/tyre_soil_ros/config and the command-line choices as overrides.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import UnlessCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    config = os.path.join(get_package_share_directory('tyre_soil_ros'), 'config')
+    soil = LaunchConfiguration('soil')
+    plant = LaunchConfiguration('plant')
+    actuation = LaunchConfiguration('actuation')
+    namespace = LaunchConfiguration('namespace')
+    sim_time = LaunchConfiguration('use_sim_time')
+    passive = PythonExpression(["'", actuation, "' == 'none'"])
+    return LaunchDescription([
+        DeclareLaunchArgument('soil', default_value='paper_dense_sand',
+                              description='soil profile name'),
+        DeclareLaunchArgument('plant', default_value='pressure',
+                              description='paper | pressure'),
+        DeclareLaunchArgument('actuation', default_value='pressure',
+                              description='none | force | pressure'),
+        DeclareLaunchArgument('namespace', default_value='', description='e.g. /wheel_fl'),
+        DeclareLaunchArgument('use_sim_time', default_value='false',
+                              description='simulator publishes /clock, others follow it'),
+        Node(package='tyre_soil_ros', executable='simulator', name='simulator',
+             namespace=namespace, output='screen',
+             parameters=[os.path.join(config, 'simulator.yaml'),
+                         {'soil_profile': soil, 'plant': plant, 'actuation': actuation,
+                          'publish_clock': sim_time}]),
+        Node(package='tyre_soil_ros', executable='estimator', name='estimator',
+             namespace=namespace, output='screen',
+             parameters=[os.path.join(config, 'estimator.yaml'),
+                         {'use_sim_time': sim_time}]),
+        Node(package='tyre_soil_ros', executable='controller', name='controller',
+             namespace=namespace, output='screen', condition=UnlessCondition(passive),
+             parameters=[os.path.join(config, 'controller.yaml'),
+                         {'actuation': actuation, 'use_sim_time': sim_time}]),
+    ])

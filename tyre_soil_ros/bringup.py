@@ -1,0 +1,206 @@
+"""``bringup``: start the whole loop (simulator, estimator, controller) without ros2 launch.
+
+The three nodes run as **separate processes**, as they would on a vehicle (where the
+simulator is replaced by sensor drivers): each gets its own Python interpreter and GIL, so the
+1 kHz simulator and the estimator use both cores of a small computer instead of sharing one,
+and a node that dies does not take the others down (the robustness tests kill them one by
+one). ``ros2 launch`` needs the ``launch`` packages, which have no PyPI wheels; on a real
+Jazzy install ``launch/pressure_adaptation.launch.py`` starts the same processes.
+
+    bringup --soil paper_dense_sand --plant pressure --actuation pressure \\
+            --terrain 20:paper_loose_sand --namespace /wheel_fl
+
+Ctrl-C (SIGINT) or SIGTERM stops the nodes in order (controller, estimator, simulator), each
+given a few seconds to exit before its process group is killed.
+"""
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+PACKAGE = 'tyre_soil_ros'
+NODES = ('simulator', 'estimator', 'controller')
+
+
+def share_directory():
+    """The package's share/ directory (installed), else the source tree root."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return get_package_share_directory(PACKAGE)
+    except Exception:  # noqa: BLE001 - not installed / no ament index in this environment
+        return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def find_executable(name):
+    """lib/tyre_soil_ros/<name> next to this executable, in this prefix, or bin/<name>."""
+    here = os.path.dirname(os.path.abspath(sys.argv[0] or sys.executable))
+    candidates = [here, os.path.dirname(os.path.realpath(sys.argv[0] or sys.executable)),
+                  os.path.join(sys.prefix, 'lib', PACKAGE), os.path.join(sys.prefix, 'bin')]
+    for directory in candidates:
+        path = os.path.join(directory, name)
+        if os.path.isfile(path) and os.access(path, os.X_OK):
+            return path
+    raise FileNotFoundError(f'executable {name!r} of {PACKAGE} not found in '
+                            + ', '.join(candidates))
+
+
+def _ros_value(value):
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_ros_value(v) for v in value) + ']'
+    if isinstance(value, str):
+        return value if value else "''"
+    return repr(value)
+
+
+def node_command(node, params=None, namespace='', params_file=None):
+    """Command line of one node: its executable, its params file, overrides and namespace."""
+    cmd = [find_executable(node), '--ros-args']
+    params_file = params_file or os.path.join(share_directory(), 'config', f'{node}.yaml')
+    if os.path.isfile(params_file):
+        cmd += ['--params-file', params_file]
+    for key, value in (params or {}).items():
+        cmd += ['-p', f'{key}:={_ros_value(value)}']
+    if namespace:
+        cmd += ['-r', f'__ns:={namespace}']
+    return cmd
+
+
+class Loop:
+    """The running loop: one process per node, stopped together."""
+
+    def __init__(self, commands, env=None, log_dir=None):
+        self.commands = commands
+        self.env = dict(os.environ if env is None else env)
+        self.log_dir = log_dir
+        self.processes = {}
+        self._logs = []
+
+    def start(self):
+        for name, cmd in self.commands.items():
+            out = subprocess.DEVNULL
+            if self.log_dir:
+                os.makedirs(self.log_dir, exist_ok=True)
+                out = open(os.path.join(self.log_dir, f'{name}.log'), 'wb')
+                self._logs.append(out)
+            self.processes[name] = subprocess.Popen(
+                cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
+                start_new_session=True)
+        return self
+
+    def failed(self):
+        """Names of nodes that have exited."""
+        return [n for n, p in self.processes.items() if p.poll() is not None]
+
+    def stop(self, timeout=5.0):
+        """SIGINT in reverse start order; kill each group that outlives ``timeout``."""
+        codes = {}
+        for name in reversed(list(self.processes)):
+            proc = self.processes[name]
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                    proc.wait(timeout)
+                except (subprocess.TimeoutExpired, ProcessLookupError):
+                    pass
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            codes[name] = proc.wait(5.0)
+        for log in self._logs:
+            log.close()
+        return codes
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def loop_commands(soil='paper_dense_sand', plant='pressure', actuation='pressure',
+                  scenario='step', load_n=None, terrain=(), namespace='', sim_time=False,
+                  real_time_factor=1.0, extra=None):
+    """The commands of the three nodes for one configuration (``extra``: {node: {k: v}})."""
+    extra = extra or {}
+    sim = {'soil_profile': soil, 'plant': plant, 'actuation': actuation,
+           'load_scenario': scenario, 'publish_clock': bool(sim_time),
+           'real_time_factor': float(real_time_factor)}
+    if load_n is not None:
+        sim['load_n'] = float(load_n)
+    if terrain:
+        sim['terrain_sequence'] = list(terrain)
+    common = {'use_sim_time': True} if sim_time else {}
+    params = {
+        'simulator': {**sim, **extra.get('simulator', {})},
+        'estimator': {**common, 'soil_profile': soil, 'plant': plant,
+                      **extra.get('estimator', {})},
+        'controller': {**common, 'actuation': actuation, **extra.get('controller', {})},
+    }
+    nodes = NODES if actuation != 'none' else NODES[:2]
+    return {n: node_command(n, params[n], namespace) for n in nodes}
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog='bringup', description=__doc__.split('\n')[0])
+    parser.add_argument('--soil', default='paper_dense_sand', help='soil profile at start')
+    parser.add_argument('--plant', choices=('paper', 'pressure'), default='pressure')
+    parser.add_argument('--actuation', choices=('none', 'force', 'pressure'),
+                        default='pressure', help='none: passive (no controller)')
+    parser.add_argument('--scenario', choices=('constant', 'step', 'ramp', 'rough'),
+                        default='step', help='wheel load scenario')
+    parser.add_argument('--load', type=float, default=None, metavar='N', help='wheel load')
+    parser.add_argument('--terrain', action='append', default=[], metavar='TIME_S:PROFILE',
+                        help='scripted terrain change (may be repeated)')
+    parser.add_argument('--namespace', default='', help='e.g. /wheel_fl')
+    parser.add_argument('--sim-time', action='store_true',
+                        help='simulator publishes /clock; the other nodes use it')
+    parser.add_argument('--real-time-factor', type=float, default=1.0)
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='stop after S seconds of wall time (default: until Ctrl-C)')
+    parser.add_argument('--log-dir', default=None, help='write each node\'s output here')
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        commands = loop_commands(args.soil, args.plant, args.actuation, args.scenario,
+                                 args.load, args.terrain, args.namespace, args.sim_time,
+                                 args.real_time_factor)
+    except FileNotFoundError as exc:
+        print(f'bringup: error: {exc}', file=sys.stderr)
+        return 2
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append('SIGTERM'))
+    loop = Loop(commands, log_dir=args.log_dir).start()
+    print(f'bringup: started {", ".join(commands)}'
+          + (f' in {args.namespace}' if args.namespace else '') + ' (Ctrl-C to stop)',
+          flush=True)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    code = 0
+    try:
+        while not stop:
+            dead = loop.failed()
+            if dead:
+                print(f'bringup: {", ".join(dead)} exited; stopping', file=sys.stderr)
+                code = 1
+                break
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        codes = loop.stop()
+    print('bringup: stopped (' + ', '.join(f'{n}: {c}' for n, c in codes.items()) + ')')
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
