@@ -1,0 +1,258 @@
+"""Controller node: in-process with a driven /clock, and the real executable in a process."""
+
+import time
+
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from ros_helpers import config_file, NodeProcess, Peer
+from tyre_soil_ros import conversions as conv
+from tyre_soil_ros import interfaces as itf
+from tyre_soil_ros.controller_node import ControllerNode
+
+NS = 1_000_000_000
+T0 = 1_000 * NS            # sim time origin of the in-process tests
+LOAD = 16_929.0
+STATE = {name: i for i, name in enumerate(itf.CONTROLLER_STATE_NAMES)}
+
+
+class Harness:
+    """The controller on a private context with use_sim_time, and a Peer driving /clock."""
+
+    def __init__(self, domain_id, **overrides):
+        self.peer = Peer(domain_id)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        params = [Parameter('use_sim_time', value=True)]
+        params += [Parameter(k, value=v) for k, v in overrides.items()]
+        self.node = ControllerNode(context=self.context, parameter_overrides=params)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        n = self.peer.node
+        self.pub = {key: n.create_publisher(spec[1], spec[0], spec[2]) for key, spec in (
+            ('clock', itf.CLOCK), ('sinkage', itf.ESTIMATE_SINKAGE),
+            ('deflection', itf.ESTIMATE_DEFLECTION), ('load', itf.LOAD_SENSOR))}
+        self.force = self.peer.collect(*itf.FORCE_COMMAND)
+        self.pressure = self.peer.collect(*itf.PRESSURE_COMMAND)
+        self.state = self.peer.collect(*itf.CONTROLLER_STATE)
+        self.now = T0
+        assert self.spin_until(lambda: all(
+            p.get_subscription_count() > 0 for p in self.pub.values()) and
+            n.count_publishers(itf.FORCE_COMMAND[0]) > 0, 10.0), 'discovery timed out'
+        self.set_clock(T0)
+
+    def spin_until(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.005)
+            self.peer.executor.spin_once(timeout_sec=0.005)
+        return bool(predicate())
+
+    def set_clock(self, ns):
+        self.now = ns
+        msg = Clock(clock=conv.ns_to_stamp(ns))
+        for _ in range(50):   # re-sent: the first message may race the end of discovery
+            self.pub['clock'].publish(msg)
+            if self.spin_until(lambda: self.node.now_ns() == ns, 0.1):
+                return
+        raise AssertionError('clock not received')
+
+    def send(self, sinkage, deflection, stamp_ns=None, valid=True, load=LOAD, update=True):
+        """Publish a load and an estimate pair; wait for the answer (``update``) or for the
+        node to reject it."""
+        ns = self.now if stamp_ns is None else stamp_ns
+        stamp = conv.ns_to_stamp(ns)
+        updates, rejected = self.node.updates, sum(self.node.rejections.values())
+        self.pub['load'].publish(conv.make_force(stamp, 'wheel', load))
+        self.pub['deflection'].publish(conv.make_scalar(stamp, 'wheel', deflection, 1e-4,
+                                                        valid))
+        self.pub['sinkage'].publish(conv.make_scalar(stamp, 'wheel', sinkage, 1e-4, valid))
+        if not update:
+            return self.spin_until(
+                lambda: sum(self.node.rejections.values()) > rejected, 5.0)
+
+        def answered():
+            return self.node.updates > updates and all(
+                msgs and conv.stamp_to_ns(msgs[-1].header.stamp) == ns
+                for msgs in (self.force, self.pressure, self.state))
+        return self.spin_until(answered, 5.0)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.peer.close()
+
+
+@pytest.fixture
+def harness(domain_id, request):
+    h = Harness(domain_id, **getattr(request, 'param', {}))
+    yield h
+    h.close()
+
+
+GAINS = {'kp': 1e5, 'ki': 1e6, 'kd': 0.0, 'watchdog_period_s': 0.05,
+         'estimate_timeout_s': 0.2}
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_commands_answer_estimates_with_their_stamp(harness):
+    h = harness
+    # Start-up: no estimate -> safe state; the watchdog publishes the hold.
+    h.set_clock(T0 + 60_000_000)
+    assert h.spin_until(lambda: h.state and h.state[-1].position[STATE['safe_state']] == 1.0,
+                        5.0)
+    assert h.pressure[-1].fluid_pressure == pytest.approx(276e3)
+    assert h.force[-1].wrench.force.z == 0.0
+    sink, defl = 0.10, 0.04
+    e = defl - sink                                       # deflection mode: e = delta - Zs
+    stamps = [T0 + 100_000_000 + k * 10_000_000 for k in range(3)]
+    forces = []
+    for s in stamps:
+        h.set_clock(s)
+        assert h.send(sink, defl)
+        msg = h.force[-1]
+        assert conv.stamp_to_ns(msg.header.stamp) == s     # answers that estimate
+        assert conv.stamp_to_ns(h.pressure[-1].header.stamp) == s
+        forces.append(msg.wrench.force.z)
+    # Bumpless start from the safe state's zero force, then forward-Euler PI:
+    # u1 = 0; u2 = Ki e dt1 (dt1 = watchdog period, no history); u3 = u2 + Ki e dt.
+    assert forces[0] == pytest.approx(0.0, abs=1e-9)
+    assert forces[1] == pytest.approx(1e6 * e * 0.05, rel=1e-9)
+    assert forces[2] == pytest.approx(1e6 * e * (0.05 + 0.01), rel=1e-9)
+    # Negative force -> lower equivalent pressure, rate-limited at 10 kPa/s.
+    p = [m.fluid_pressure for m in h.pressure[-3:]]
+    assert p[0] == pytest.approx(276e3)
+    assert 276e3 - 10e3 * 0.01 * 2 - 1e-6 <= p[2] < p[1] < 276e3
+    assert h.state[-1].position[STATE['safe_state']] == 0.0
+    assert h.state[-1].position[STATE['error']] == pytest.approx(e)
+
+
+@pytest.mark.parametrize('harness', [GAINS, dict(GAINS, actuation='pressure')], indirect=True)
+def test_safe_state_within_timeout_plus_period_and_bumpless_resume(harness):
+    h = harness
+    pressure_actuation = h.node.params['actuation'] == 'pressure'
+    last = T0 + 100_000_000
+    for k in range(5):
+        h.set_clock(last + k * 10_000_000)
+        assert h.send(0.10, 0.04)
+    last_valid = h.now
+    held = h.pressure[-1].fluid_pressure
+    assert held < 276e3
+    # Drive the clock in 10 ms steps without estimates; find when the safe state appears.
+    entered = None
+    t = last_valid
+    while t < last_valid + 1 * NS:
+        t += 10_000_000
+        h.set_clock(t)
+        h.spin_until(lambda: False, 0.02)
+        if h.node.safe:
+            entered = t
+            break
+    assert entered is not None
+    assert entered - last_valid <= 0.2 * NS + 0.05 * NS + 10_000_000
+    assert entered - last_valid > 0.2 * NS
+    assert h.spin_until(lambda: h.force[-1].wrench.force.z == 0.0, 2.0)
+    assert h.pressure[-1].fluid_pressure == pytest.approx(held)       # pressure held
+    assert h.node.safe_reason == 'stale_estimate'
+    status = h.node.diagnostic_status()
+    assert status.level == conv.LEVELS['warn'] and 'stale_estimate' in status.message
+    # Valid estimates return. Force actuation: the force continues from the safe zero and
+    # the pressure moves from the hold at its rate limit (10 kPa/s over the first dt, the
+    # watchdog period). Pressure actuation: the PID restarts at the force equivalent of the
+    # held pressure, so the pressure continues exactly from the hold.
+    h.set_clock(t + 10_000_000)
+    assert h.send(0.10, 0.04)
+    if pressure_actuation:
+        assert h.pressure[-1].fluid_pressure == pytest.approx(held, abs=1e-3)
+    else:
+        assert h.force[-1].wrench.force.z == pytest.approx(0.0, abs=1e-9)
+        assert abs(h.pressure[-1].fluid_pressure - held) <= 10e3 * 0.05 + 1e-6
+    h.set_clock(t + 20_000_000)
+    assert h.send(0.10, 0.04)
+    assert abs(h.pressure[-1].fluid_pressure - held) <= 10e3 * 0.05 + 1e-6
+    assert not h.node.safe
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_invalid_estimates_enter_safe_state_and_are_counted(harness):
+    h = harness
+    h.set_clock(T0 + 100_000_000)
+    assert h.send(0.10, 0.04)
+    assert not h.node.safe
+    h.set_clock(T0 + 110_000_000)
+    assert h.send(0.10, 0.04, valid=False, update=False)   # flagged by the estimator
+    assert h.node.safe and h.node.safe_reason == 'flagged_invalid'
+    assert h.force[-1].wrench.force.z == 0.0
+    h.set_clock(T0 + 120_000_000)
+    assert h.send(float('nan'), 0.04, update=False)
+    assert h.node.rejections['non_finite'] >= 1
+    assert h.spin_until(lambda: h.node.rejections['flagged_invalid'] >= 2, 5.0)
+    h.set_clock(T0 + 130_000_000)
+    assert h.send(5.0, 0.04, update=False)                # beyond max_sinkage_m
+    assert h.node.rejections['out_of_range'] >= 1 and h.node.safe
+    h.set_clock(T0 + 140_000_000)
+    assert h.send(0.10, 0.04, stamp_ns=T0 - 200_000_000, update=False)  # stale stamp
+    assert h.spin_until(lambda: h.node.rejections['stale_stamp'] >= 2, 5.0)   # the pair
+    values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
+    assert values['rejected_flagged_invalid'] == '2'
+    assert values['safe_state'] == 'True'
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_parameters_are_validated_all_or_nothing(harness):
+    node = harness.node
+    result = node.set_parameters([Parameter('kp', value=-1.0)])[0]
+    assert not result.successful and 'kp' in result.reason
+    result = node.set_parameters_atomically([Parameter('kp', value=2e5),
+                                             Parameter('ctis_min_kpa', value=650.0),
+                                             Parameter('ctis_max_kpa', value=600.0)])
+    assert not result.successful and 'ctis_min_kpa' in result.reason
+    assert node.ctrl.config.pid.kp == 1e5 and node.get_parameter('kp').value == 1e5
+    result = node.set_parameters([Parameter('mode', value='sinkage')])[0]
+    assert not result.successful and 'mode' in result.reason
+    result = node.set_parameters_atomically([Parameter('kp', value=2e5),
+                                             Parameter('mode', value='target'),
+                                             Parameter('target_sinkage_m', value=0.09)])
+    assert result.successful
+    assert node.ctrl.config.pid.kp == 2e5 and node.ctrl.config.mode == 'target'
+    assert node.ctrl.config.target_sinkage_m == 0.09
+    result = node.set_parameters([Parameter('watchdog_period_s', value=0.1)])[0]
+    assert not result.successful and 'read-only' in result.reason
+
+
+def test_controller_executable_closes_and_opens(domain_id, tmp_path):
+    """The real `controller` process answers estimates and falls back to the safe state."""
+    args = ['--ros-args', '--params-file', config_file('controller.yaml')]
+    with NodeProcess('controller', args, domain_id, log_path=tmp_path / 'controller.log'), \
+            Peer(domain_id) as peer:
+        n = peer.node
+        pubs = [n.create_publisher(s[1], s[0], s[2]) for s in
+                (itf.ESTIMATE_SINKAGE, itf.ESTIMATE_DEFLECTION, itf.LOAD_SENSOR)]
+        force = peer.collect(*itf.FORCE_COMMAND)
+        state = peer.collect(*itf.CONTROLLER_STATE)
+        assert peer.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs)
+                               and len(force) > 0, 15.0), 'controller did not come up'
+        sent = set()
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            now = n.get_clock().now().nanoseconds
+            stamp = conv.ns_to_stamp(now)
+            pubs[2].publish(conv.make_force(stamp, 'wheel', LOAD))
+            pubs[1].publish(conv.make_scalar(stamp, 'wheel', 0.04, 1e-4))
+            pubs[0].publish(conv.make_scalar(stamp, 'wheel', 0.10, 1e-4))
+            sent.add(now)
+            peer.spin_for(0.02)
+        answered = [conv.stamp_to_ns(m.header.stamp) for m in force]
+        assert len(sent & set(answered)) >= 10              # commands carry estimate stamps
+        active = [m for m in state if m.position[STATE['safe_state']] == 0.0]
+        assert active and all(m.position[STATE['output']] <= 0.0 for m in active)
+        # Estimates stop: zero force within the timeout (0.2 s) + one period (0.05 s).
+        count = len(force)
+        assert peer.spin_until(lambda: any(m.wrench.force.z == 0.0 for m in force[count:]),
+                               3.0)

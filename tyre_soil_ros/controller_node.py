@@ -1,0 +1,378 @@
+"""The controller node: PID on the estimated sinkage and deflection -> force and pressure.
+
+Reads ``estimate/sinkage`` and ``estimate/deflection`` (Vector3Stamped: x value, y sigma, z
+validity flag) and ``sensors/load`` (the wheel load is a known input); never ground truth.
+Publishes, stamped with the stamp of the estimate it answers:
+
+* ``command/actuator_force`` (WrenchStamped force.z, N) and
+* ``command/tyre_pressure`` (FluidPressure, Pa): the equivalent inflation-pressure setpoint
+  of the force (:class:`~tyre_soil_ros.core.pid.PressureMapping`), clamped to the CTIS range
+  and rate-limited,
+* ``controller/state`` (JointState: error, P/I/D/feed-forward terms, output, flags) and
+  ``/diagnostics`` (~1 Hz).
+
+The algorithm is :class:`~tyre_soil_ros.core.pid.SinkageController` (ROS-free); this node
+converts messages, handles time and parameters. It runs on estimate arrival: when the newest
+sinkage and deflection estimates carry the same stamp (within ``stamp_tolerance_s``) and that
+stamp is newer than the last one answered, one PID step is taken with dt = the stamp
+difference. In ``target`` mode only the sinkage estimate is needed.
+
+Safe state: an estimate older than ``estimate_timeout_s`` (checked by a timer of period
+``watchdog_period_s`` on the node clock, so sim time works), flagged invalid (z = 0),
+non-finite or out of range, or no estimate yet at start-up -> zero force and the last valid
+pressure are published (stamped with the node clock at each watchdog tick), the reason is
+reported on /diagnostics, and on the next valid pair the controller resumes bumplessly
+(:meth:`SinkageController.resume`).
+"""
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from . import conversions as conv
+from . import interfaces as itf
+from .core.errors import ParameterError
+from .core.params import TYRES
+from .core.pid import (ANTI_WINDUP, ControllerConfig, ERROR_MODES, PidConfig, PressureMapping,
+                       SinkageController)
+from .core.plant import Ctis
+from .ros_params import Param, ParameterSet
+
+NS = 1_000_000_000
+
+#: Reasons an estimate is rejected or puts the node in its safe state (diagnostic counters).
+REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_stamp',
+           'flagged_invalid', 'out_of_range', 'stamp_not_increasing', 'load_non_finite',
+           'load_out_of_range')
+
+# Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
+# (doc/controller.md gives the run and its margins).
+SCHEMA = [
+    # -- PID -----------------------------------------------------------------------------
+    Param('kp', 1012.7, 'Proportional gain', 'N/m', 0.0, 1e9),
+    Param('ki', 3.7225e6, 'Integral gain', 'N/(m s)', 0.0, 1e10),
+    Param('kd', 10.79, 'Derivative gain (on the measurement)', 'N s/m', 0.0, 1e8),
+    Param('derivative_filter_s', 0.002, 'Time constant of the first-order derivative filter',
+          's', 0.0, 10.0),
+    Param('anti_windup', 'back_calculation', 'Anti-windup method', choices=ANTI_WINDUP),
+    Param('tracking_time_s', 0.05, 'Back-calculation tracking time constant', 's', 1e-4,
+          100.0),
+    Param('force_min_n', -50000.0, 'Lower limit of the actuator force', 'N', -1e6, 0.0),
+    Param('force_max_n', 50000.0, 'Upper limit of the actuator force', 'N', 0.0, 1e6),
+    Param('force_rate_limit_n_per_s', 1.0e6, 'Largest change of the force per second', 'N/s',
+          1.0, 1e9),
+    Param('feedforward_n', 0.0, 'Constant feed-forward force added before the limits', 'N',
+          -1e6, 1e6),
+    Param('automatic', True, 'true: PID in the loop; false: manual force manual_force_n '
+          '(bumpless both ways)'),
+    Param('manual_force_n', 0.0, 'Force in manual mode', 'N', -1e6, 1e6),
+    # -- error convention ----------------------------------------------------------------
+    Param('mode', 'deflection', 'Error: deflection (e = deflection - sinkage, the paper) or '
+          'target (e = target_sinkage_m - sinkage)', choices=ERROR_MODES),
+    Param('target_sinkage_m', 0.08, 'Sinkage setpoint of the target mode', 'm', 0.0, 2.0),
+    Param('actuation', 'force', 'Which command the plant obeys: force (output limits as '
+          'set) or pressure (output limits tightened to the CTIS range; bumpless resume '
+          'from the held pressure)', choices=('force', 'pressure')),
+    # -- pressure mapping ----------------------------------------------------------------
+    Param('tyre', 'feda', 'Tyre data set of the pressure mapping', choices=tuple(TYRES),
+          read_only=True),
+    Param('nominal_pressure_kpa', 276.0, 'Pressure p0 the force is relative to (and the '
+          'pressure held before any valid estimate)', 'kPa', 60.0, 700.0),
+    Param('ctis_min_kpa', 100.0, 'Lowest pressure setpoint', 'kPa', 60.0, 700.0),
+    Param('ctis_max_kpa', 700.0, 'Highest pressure setpoint', 'kPa', 60.0, 700.0),
+    Param('pressure_rate_kpa_per_s', 10.0, 'Largest change of the pressure setpoint per '
+          'second', 'kPa/s', 0.01, 1e4),
+    Param('nominal_load_n', 16929.0, 'Load used by the mapping until sensors/load arrives',
+          'N', 0.0, 1e6),
+    # -- safety --------------------------------------------------------------------------
+    Param('estimate_timeout_s', 0.2, 'An estimate older than this is stale: safe state', 's',
+          1e-3, 60.0),
+    Param('watchdog_period_s', 0.05, 'Period of the staleness check (node clock)', 's', 1e-3,
+          10.0, read_only=True),
+    Param('stamp_tolerance_s', 0.0005, 'Sinkage and deflection stamps closer than this '
+          'are a pair', 's', 0.0, 1.0),
+    Param('max_sinkage_m', 1.0, 'Estimates with |value| above this are out of range', 'm',
+          1e-3, 10.0),
+    Param('max_load_n', 1.0e6, 'Loads above this are out of range', 'N', 1.0, 1e7),
+    Param('load_timeout_s', 1.0, 'Older loads are reported stale (the last one is used)',
+          's', 1e-3, 60.0),
+    Param('frame_id', 'wheel', 'header.frame_id of the commands when no estimate gave one',
+          read_only=True),
+    Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
+          60.0, read_only=True),
+]
+
+
+def build_config(v):
+    """ControllerConfig from parameter values (raises ParameterError on bad combinations)."""
+    if v['ctis_min_kpa'] >= v['ctis_max_kpa']:
+        raise ParameterError(f'ctis_min_kpa = {v["ctis_min_kpa"]:g} must be below '
+                             f'ctis_max_kpa = {v["ctis_max_kpa"]:g}')
+    pid = PidConfig(kp=v['kp'], ki=v['ki'], kd=v['kd'],
+                    derivative_filter_s=v['derivative_filter_s'],
+                    output_min=v['force_min_n'], output_max=v['force_max_n'],
+                    rate_limit=v['force_rate_limit_n_per_s'], anti_windup=v['anti_windup'],
+                    tracking_time_s=v['tracking_time_s'])
+    ctis = Ctis(pressure_min_kpa=v['ctis_min_kpa'], pressure_max_kpa=v['ctis_max_kpa'],
+                max_rate_kpa_per_s=v['pressure_rate_kpa_per_s'])
+    mapping = PressureMapping(tyre=TYRES[v['tyre']], ctis=ctis,
+                              nominal_pressure_kpa=v['nominal_pressure_kpa'])
+    return ControllerConfig(pid=pid, mode=v['mode'], target_sinkage_m=v['target_sinkage_m'],
+                            actuation=v['actuation'], mapping=mapping,
+                            pressure_rate_kpa_per_s=v['pressure_rate_kpa_per_s'])
+
+
+class ControllerNode(Node):
+    """Node ``controller``: sinkage PID on estimates; publishes force and pressure commands."""
+
+    def __init__(self, **kwargs):
+        super().__init__('controller', **kwargs)
+        self.params = ParameterSet(self, SCHEMA, validate=self._validate,
+                                   on_change=self._on_change)
+        v = self.params.values
+        self.ctrl = SinkageController(build_config(v))
+        self._apply_manual(v)
+        self.rejections = {reason: 0 for reason in REASONS}
+        self.last_rejection = ''
+        self.safe = True
+        self.safe_reason = 'no_estimate'
+        self.safe_entries = 0
+        self.updates = 0
+        self._estimates = {'sinkage': None, 'deflection': None}   # (stamp_ns, value, frame)
+        self._answered_ns = None
+        self._last_valid_ns = None
+        self._load = float(v['nominal_load_n'])
+        self._load_ns = None
+        self._frame = v['frame_id']
+        self.last_force = 0.0
+        self.last_pressure_kpa = self.ctrl.pressure.value
+
+        def pub(spec):
+            return self.create_publisher(spec[1], spec[0], spec[2])
+        self._pub_force = pub(itf.FORCE_COMMAND)
+        self._pub_pressure = pub(itf.PRESSURE_COMMAND)
+        self._pub_state = pub(itf.CONTROLLER_STATE)
+        self._pub_diag = pub(itf.DIAGNOSTICS)
+        for key, spec in (('sinkage', itf.ESTIMATE_SINKAGE),
+                          ('deflection', itf.ESTIMATE_DEFLECTION)):
+            self.create_subscription(spec[1], spec[0],
+                                     lambda msg, key=key: self.on_estimate(key, msg), spec[2])
+        self.create_subscription(itf.LOAD_SENSOR[1], itf.LOAD_SENSOR[0], self.on_load,
+                                 itf.LOAD_SENSOR[2])
+        self._watchdog = self.create_timer(v['watchdog_period_s'], self.on_watchdog)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_timer = self.create_timer(v['diagnostics_period_s'],
+                                             self.publish_diagnostics, clock=steady)
+        self.get_logger().info(
+            f'controller: mode {v["mode"]}, actuation {v["actuation"]}, Kp {v["kp"]:g}, '
+            f'Ki {v["ki"]:g}, Kd {v["kd"]:g}; safe state until valid estimates arrive')
+
+    # -- parameters -----------------------------------------------------------------------
+    def _validate(self, values):
+        try:
+            build_config(values)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
+    def _on_change(self, changed):
+        self.ctrl.set_config(build_config(self.params.values))
+        self._apply_manual(self.params.values)
+
+    def _apply_manual(self, v):
+        if v['automatic']:
+            self.ctrl.pid.set_automatic()
+        else:
+            self.ctrl.pid.set_manual(v['manual_force_n'])
+
+    # -- time -----------------------------------------------------------------------------
+    def now_ns(self):
+        """Node clock (ROS time; sim time if use_sim_time) in ns."""
+        return self.get_clock().now().nanoseconds
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _reject(self, reason, text):
+        self.rejections[reason] = self.rejections.get(reason, 0) + 1
+        self.last_rejection = f'{reason}: {text}'
+
+    def on_load(self, msg):
+        """sensors/load: the known wheel load (N)."""
+        try:
+            load = conv.read_force(msg)
+        except conv.MessageError as exc:
+            self._reject('load_non_finite', str(exc))
+            return
+        if not 0.0 <= load <= self.params['max_load_n']:
+            self._reject('load_out_of_range', f'load {load:g} N outside [0, max_load_n]')
+            return
+        self._load = load
+        self._load_ns = self.now_ns()
+
+    def on_estimate(self, key, msg):
+        """estimate/sinkage or estimate/deflection arrived: validate, pair, maybe update."""
+        v = self.params.values
+        now = self.now_ns()
+        try:
+            stamp_ns = conv.check_stamp(msg.header.stamp, now,
+                                        int(v['estimate_timeout_s'] * NS))
+            value, _sigma, valid = conv.read_scalar(msg, f'{key} estimate')
+        except conv.MessageError as exc:
+            self._reject(exc.reason, str(exc))
+            if exc.reason in ('non_finite', 'negative_sigma'):
+                self.enter_safe(exc.reason)
+            return
+        if not valid:
+            self._reject('flagged_invalid', f'{key} estimate flagged invalid by its producer')
+            self.enter_safe('flagged_invalid')
+            return
+        if not abs(value) <= v['max_sinkage_m']:
+            self._reject('out_of_range', f'{key} estimate {value:g} m beyond max_sinkage_m')
+            self.enter_safe('out_of_range')
+            return
+        self._estimates[key] = (stamp_ns, value, msg.header.frame_id)
+        self._try_update()
+
+    def _try_update(self):
+        v = self.params.values
+        s = self._estimates['sinkage']
+        d = self._estimates['deflection']
+        if s is None:
+            return
+        if v['mode'] == 'deflection':
+            if d is None or abs(s[0] - d[0]) > v['stamp_tolerance_s'] * NS:
+                return
+            stamp_ns = max(s[0], d[0])
+            deflection = d[1]
+        else:
+            stamp_ns = s[0]
+            deflection = d[1] if d is not None else 0.0
+        if self._answered_ns is not None and stamp_ns <= self._answered_ns:
+            if stamp_ns < self._answered_ns:
+                self._reject('stamp_not_increasing', 'estimate stamp older than the last one '
+                             'answered')
+            return
+        timeout_ns = int(v['estimate_timeout_s'] * NS)
+        if self._answered_ns is None or stamp_ns - self._answered_ns > timeout_ns:
+            dt = v['watchdog_period_s']   # first step (or after a gap): no history to use
+        else:
+            dt = (stamp_ns - self._answered_ns) / NS
+        self._answered_ns = stamp_ns
+        self._last_valid_ns = stamp_ns
+        if self.safe:
+            self.ctrl.resume(self._load)
+            self.safe = False
+            self.get_logger().info(f'valid estimates: leaving the safe state '
+                                   f'({self.safe_reason})')
+            self.safe_reason = ''
+            self._apply_manual(v)
+        cmd = self.ctrl.update(s[1], deflection, self._load, dt,
+                               feedforward=v['feedforward_n'])
+        self.updates += 1
+        self._publish(conv.ns_to_stamp(stamp_ns), s[2] or self._frame, cmd.force_n,
+                      cmd.pressure_kpa)
+
+    # -- safe state -----------------------------------------------------------------------
+    def enter_safe(self, reason):
+        """Zero force, hold the last valid pressure, report ``reason``."""
+        if not self.safe:
+            self.safe_entries += 1
+            self.get_logger().warning(f'safe state: {reason} (zero force, pressure held at '
+                                      f'{self.ctrl.pressure.value:.1f} kPa)')
+        self.safe = True
+        self.safe_reason = reason
+        self.ctrl.hold()
+        self._estimates = {'sinkage': None, 'deflection': None}
+        self._publish(conv.ns_to_stamp(self.now_ns()), self._frame, 0.0,
+                      self.ctrl.pressure.value)
+
+    def on_watchdog(self, now_ns=None):
+        """Timer: enter the safe state if the last valid estimate is older than the timeout;
+        while safe, re-publish the hold so the plant's command watchdog keeps it."""
+        now = self.now_ns() if now_ns is None else now_ns
+        timeout_ns = int(self.params['estimate_timeout_s'] * NS)
+        if not self.safe and (self._last_valid_ns is None
+                              or now - self._last_valid_ns > timeout_ns):
+            self.enter_safe('stale_estimate')
+        elif self.safe:
+            self._publish(conv.ns_to_stamp(now), self._frame, 0.0, self.ctrl.pressure.value)
+
+    # -- outputs --------------------------------------------------------------------------
+    def _publish(self, stamp, frame, force_n, pressure_kpa):
+        self.last_force = float(force_n)
+        self.last_pressure_kpa = float(pressure_kpa)
+        self._pub_force.publish(conv.make_force(stamp, frame, force_n))
+        self._pub_pressure.publish(conv.make_pressure(stamp, frame, pressure_kpa * 1e3))
+        t = self.ctrl.pid.terms
+        safe = self.safe
+        values = [t.error, 0.0 if safe else t.p, 0.0 if safe else t.i,
+                  0.0 if safe else t.d, 0.0 if safe else t.feedforward, force_n,
+                  pressure_kpa * 1e3, float(t.limited or t.rate_limited), float(safe),
+                  float(self.ctrl.pid.automatic), float(self.ctrl.config.mode == 'target')]
+        n = len(values)
+        self._pub_state.publish(conv.make_joint_state(stamp, itf.CONTROLLER_STATE_NAMES,
+                                                      values, [0.0] * n))
+
+    def diagnostic_status(self):
+        """The node's DiagnosticStatus."""
+        v = self.params.values
+        now = self.now_ns()
+        problems = []
+        if self.safe:
+            problems.append(f'safe state ({self.safe_reason}): zero force, pressure held')
+        load_stale = self._load_ns is None or now - self._load_ns > v['load_timeout_s'] * NS
+        if load_stale:
+            problems.append('load stale or missing: the pressure mapping uses '
+                            f'{self._load:.0f} N')
+        t = self.ctrl.pid.terms
+        values = {'safe_state': self.safe, 'safe_reason': self.safe_reason,
+                  'safe_entries': self.safe_entries, 'updates': self.updates,
+                  'mode': v['mode'], 'actuation': v['actuation'],
+                  'automatic': self.ctrl.pid.automatic, 'kp': float(v['kp']),
+                  'ki': float(v['ki']), 'kd': float(v['kd']), 'error_m': float(t.error),
+                  'force_n': self.last_force, 'pressure_setpoint_kpa': self.last_pressure_kpa,
+                  'load_n': self._load, 'load_stale': load_stale,
+                  'output_limited': bool(t.limited or t.rate_limited),
+                  'parameter_rejections': self.params.rejections,
+                  'last_parameter_rejection': self.params.last_rejection,
+                  'last_rejection': self.last_rejection}
+        for reason, count in self.rejections.items():
+            values[f'rejected_{reason}'] = count
+        level = 'warn' if problems else 'ok'
+        return conv.make_status(f'{self.get_name()}: controller',
+                                self.get_fully_qualified_name(), level,
+                                '; '.join(problems) if problems else 'closed loop',
+                                values)
+
+    def publish_diagnostics(self):
+        """Publish /diagnostics (~1 Hz wall timer)."""
+        status = self.diagnostic_status()
+        self._pub_diag.publish(conv.make_diagnostics(conv.ns_to_stamp(self.now_ns()),
+                                                     [status]))
+        return status
+
+
+def main(args=None):
+    """Entry point of ``ros2 run tyre_soil_ros controller``."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = ControllerNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, ParameterError) as exc:
+        rclpy.logging.get_logger('controller').fatal(str(exc))
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
