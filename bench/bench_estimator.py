@@ -1,0 +1,224 @@
+"""Estimator accuracy and cost benchmark (issue 4); prints a table, writes a JSON file.
+
+    python bench/bench_estimator.py [--quick] [--out bench/results/estimator.json]
+
+For every soil in the library (those whose Bekker sinkage at the nominal load exceeds the tyre
+radius are impassable and skipped with a note) and for a terrain change dense -> loose sand
+in mid-run, the plant of the model core (``core.plant.Plant``, paper kind, 1 ms internal
+step) is driven by the simulator's default load scenario (a step from 0 to 16 929 N at
+0.5 s) and sampled like the simulator samples it (config/simulator.yaml defaults: wheel and
+deflection at 200 Hz with 0.5 mm / 10 mm/s noise, load with 50 N noise, seeded). The filter
+runs with its default configuration (config/estimator.yaml defaults: nominal profile
+paper_loose_sand for Ms, Mss, Cs and the initial stiffness) on every soil: on all but the
+nominal soil its masses are wrong, as they would be on a vehicle.
+
+Figures per scenario: sinkage RMSE against ground truth and the RMSE of the raw
+sensor-derived sinkage (wheel - deflection measurement); the stiffness error after
+convergence (mean over the last second); the time after the load step (library) or the
+terrain change after which the stiffness error stays within 5 %; the fraction of samples whose
+NEES of (sinkage, deflection, ln K) lies inside its two-sided 95 % chi-square interval.
+Soils whose static sinkage is below ``IDENTIFIABLE_SINKAGE_M`` leave K unidentifiable (the
+sinkage is under the sensor noise): their K columns read n/i and their NEES uses
+(sinkage, deflection) only. Targets: K within 5 % within 2 s of a terrain change, sinkage RMSE
+at most half the raw error, NEES consistency at least 90 %.
+"""
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from tyre_soil_ros.core.estimator import (chi2_bounds, EstimatorConfig, nees,  # noqa: E402
+                                          SoilStiffnessEKF)
+from tyre_soil_ros.core.plant import Plant, PlantConfig  # noqa: E402
+from tyre_soil_ros.core.profiles import load_profiles  # noqa: E402
+from tyre_soil_ros.core.soil import identify  # noqa: E402
+
+#: Simulator defaults (config/simulator.yaml, core/sensors.py).
+PLANT_DT_S = 1e-3
+SENSOR_RATE_HZ = 200.0
+NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0}
+LOAD_N = 16_929.0
+LOAD_START_S = 0.5
+#: Static sinkage below this leaves K unidentifiable (about 3 raw sinkage sigmas).
+IDENTIFIABLE_SINKAGE_M = 2e-3
+NOMINAL_PROFILE = 'paper_loose_sand'
+
+
+def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_RATE_HZ,
+        nominal=NOMINAL_PROFILE):
+    """Run plant + sensors + filter; return a dict of figures and per-sample series."""
+    rng = np.random.default_rng(seed)
+    plant = Plant(PlantConfig(soil=library[soils[0]], kind='paper'))
+    est = SoilStiffnessEKF(EstimatorConfig(soil=library[nominal]))
+    every = int(round(1.0 / (rate_hz * PLANT_DT_S)))
+    dt_f = every * PLANT_DT_S
+    n_steps = int(round(duration_s / PLANT_DT_S))
+    identifiable = min(identify(library[s], plant.config.tyre).sinkage_m for s in soils) \
+        >= IDENTIFIABLE_SINKAGE_M
+    comps = (1, 'deflection', 6) if identifiable else (1, 'deflection')
+    lo, hi = chi2_bounds(len(comps), 0.95)
+    t_s, err, raw, k_rel, inside, step_us = [], [], [], [], [], []
+    initialised = False
+    last_load = 0.0
+    for i in range(n_steps):
+        t = i * PLANT_DT_S
+        if change_time_s is not None and t >= change_time_s - 1e-12 \
+                and plant.config.soil.name != soils[1]:
+            plant.set_config(plant.config.with_(soil=library[soils[1]]))
+        load = LOAD_N if t >= LOAD_START_S - 1e-12 else 0.0
+        x = plant.step(PLANT_DT_S, load, 0.0)
+        if (i + 1) % every:
+            continue
+        t_next = (i + 1) * PLANT_DT_S
+        wheel = [x[0] + rng.normal(0.0, NOISE['position_m']),
+                 x[3] + rng.normal(0.0, NOISE['velocity_mps'])]
+        defl = [x[0] - x[1] + rng.normal(0.0, NOISE['position_m']),
+                x[3] - x[4] + rng.normal(0.0, NOISE['velocity_mps'])]
+        # The load cell reads the load held over the next step (as the simulator publishes).
+        load_meas = (LOAD_N if t_next >= LOAD_START_S - 1e-12 else 0.0) \
+            + rng.normal(0.0, NOISE['load_n'])
+        start = time.perf_counter()
+        if not initialised:
+            est.reset(wheel, defl, load_meas)
+            initialised = True
+        else:
+            est.predict(dt_f, last_load, 0.0)
+            est.update('wheel', wheel)
+            est.update('deflection', defl)
+        step_us.append((time.perf_counter() - start) * 1e6)
+        last_load = load_meas
+        k_true = plant.soil_stiffness()
+        e = est.estimate()
+        t_s.append(t_next)
+        err.append(e.sinkage_m - x[1])
+        raw.append(wheel[0] - defl[0] - x[1])
+        k_rel.append(e.stiffness_n_per_m / k_true - 1.0)
+        v, _ = nees(est, x, k_true, comps)
+        inside.append(lo <= v <= hi)
+    t_s, err, raw, k_rel = map(np.asarray, (t_s, err, raw, k_rel))
+    ref = LOAD_START_S if change_time_s is None else change_time_s
+    after = t_s >= ref
+    out_of_band = np.nonzero(after & (np.abs(k_rel) > 0.05))[0]
+    if not identifiable:
+        settle = None
+    elif out_of_band.size == 0:
+        settle = 0.0
+    elif out_of_band[-1] == t_s.size - 1:
+        settle = math.inf
+    else:
+        settle = float(t_s[out_of_band[-1] + 1] - ref)
+    last = t_s >= t_s[-1] - 1.0
+    return {
+        'soils': list(soils), 'duration_s': duration_s, 'change_time_s': change_time_s,
+        'sensor_rate_hz': rate_hz, 'identifiable': identifiable,
+        'sinkage_rmse_m': float(np.sqrt(np.mean(err ** 2))),
+        'raw_sinkage_rmse_m': float(np.sqrt(np.mean(raw ** 2))),
+        'stiffness_error': float(np.mean(k_rel[last])) if identifiable else None,
+        'time_to_5pct_s': settle,
+        'nees_inside_95': float(np.mean(inside)), 'nees_dof': len(comps),
+        'us_per_step': step_us, 'counters': dict(est.counters),
+        'model_changes': est.reinit_reasons.get('persistent_rejection', 0),
+        'reinits': {k: v for k, v in est.reinit_reasons.items() if k != 'persistent_rejection'},
+    }
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--quick', action='store_true', help='shorter runs (smoke check)')
+    parser.add_argument('--out', default=os.path.join(os.path.dirname(__file__), 'results',
+                                                      'estimator.json'))
+    args = parser.parse_args(argv)
+    library = load_profiles()
+    tyre = PlantConfig(soil=library[NOMINAL_PROFILE]).tyre
+    duration = 3.0 if args.quick else 6.0
+    rows, skipped = [], []
+    for name, soil in library.items():
+        z0 = identify(soil, tyre).sinkage_m
+        if z0 >= tyre.radius_m:
+            skipped.append((name, z0))
+            continue
+        rows.append(('library', run(library, (name,), duration, seed=len(rows))))
+    change = run(library, ('paper_dense_sand', 'paper_loose_sand'),
+                 5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0, seed=99)
+    rows.append(('terrain change', change))
+    change_1k = run(library, ('paper_dense_sand', 'paper_loose_sand'),
+                    5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0,
+                    seed=98, rate_hz=1000.0)
+    rows.append(('terrain change 1 kHz', change_1k))
+
+    print(f'Estimator benchmark: nominal profile {NOMINAL_PROFILE}, sensors '
+          f'{SENSOR_RATE_HZ:g} Hz, noise {NOISE}')
+    head = (f'{"scenario":45s} {"RMSE mm":>8s} {"raw mm":>7s} {"ratio":>6s} {"K err %":>8s} '
+            f'{"t5% s":>6s} {"NEES in":>7s} {"chg":>4s}')
+    print(head)
+    print('-' * len(head))
+    all_us = []
+    for kind, r in rows:
+        label = ' -> '.join(r['soils'])
+        if kind != 'library':
+            label += f' @ {r["change_time_s"]:g} s ({r["sensor_rate_hz"]:g} Hz)'
+        kerr = 'n/i' if r['stiffness_error'] is None else f'{100 * r["stiffness_error"]:+.2f}'
+        t5 = r['time_to_5pct_s']
+        t5s = 'n/i' if t5 is None else ('never' if math.isinf(t5) else f'{t5:.2f}')
+        print(f'{label[:45]:45s} {1e3 * r["sinkage_rmse_m"]:8.3f} '
+              f'{1e3 * r["raw_sinkage_rmse_m"]:7.3f} '
+              f'{r["sinkage_rmse_m"] / r["raw_sinkage_rmse_m"]:6.2f} {kerr:>8s} {t5s:>6s} '
+              f'{100 * r["nees_inside_95"]:6.1f}% {r["model_changes"]:4d}')
+        all_us.extend(r['us_per_step'][1:])
+    for name, z0 in skipped:
+        print(f'skipped {name}: Bekker sinkage {z0:.2f} m at {LOAD_N:g} N exceeds the tyre '
+              f'radius {tyre.radius_m} m (impassable)')
+    us = np.asarray(all_us)
+    print(f'\nfilter cost per predict + 2 updates: mean {us.mean():.0f} us, p50 '
+          f'{np.percentile(us, 50):.0f} us, p99 {np.percentile(us, 99):.0f} us over {us.size} '
+          f'steps (this machine: {os.cpu_count()} CPUs, shared)')
+
+    # Targets.
+    changes = [r for k, r in rows if k != 'library']
+    ident = [r for _, r in rows if r['identifiable']]
+    t_ok = all(r['time_to_5pct_s'] is not None and r['time_to_5pct_s'] <= 2.0
+               for r in changes)
+    rmse_ok = [r for _, r in rows if r['sinkage_rmse_m'] <= 0.5 * r['raw_sinkage_rmse_m']]
+    nees_ok = [r for _, r in rows if r['nees_inside_95'] >= 0.90]
+    k_ok = [r for r in ident if abs(r['stiffness_error']) <= 0.05]
+    print('\nTargets:')
+    print(f'  stiffness within 5 % within 2 s of the terrain change: '
+          f'{"MET" if t_ok else "NOT MET"} ('
+          + ', '.join(f'{r["time_to_5pct_s"]:.2f} s' for r in changes) + ')')
+    print(f'  sinkage RMSE <= half the raw error: {len(rmse_ok)}/{len(rows)} scenarios')
+    print(f'  NEES consistency >= 90 %: {len(nees_ok)}/{len(rows)} scenarios')
+    print(f'  (stiffness within 5 % after convergence: {len(k_ok)}/{len(ident)} identifiable '
+          'scenarios)')
+
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    import filterpy
+    import scipy
+    result = {
+        'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),
+                    'numpy': np.__version__, 'scipy': scipy.__version__,
+                    'filterpy': filterpy.__version__, 'platform': platform.platform()},
+        'nominal_profile': NOMINAL_PROFILE, 'noise': NOISE,
+        'us_per_step': {'mean': float(us.mean()), 'p50': float(np.percentile(us, 50)),
+                        'p99': float(np.percentile(us, 99)), 'steps': int(us.size)},
+        'scenarios': [dict({k: v for k, v in r.items() if k != 'us_per_step'}, kind=kind)
+                      for kind, r in rows],
+        'skipped': [{'profile': n, 'bekker_sinkage_m': z} for n, z in skipped],
+        'targets': {'terrain_change_5pct_within_2s': t_ok,
+                    'rmse_half_raw': f'{len(rmse_ok)}/{len(rows)}',
+                    'nees_90pct': f'{len(nees_ok)}/{len(rows)}'},
+    }
+    with open(args.out, 'w', encoding='utf-8') as stream:
+        json.dump(result, stream, indent=1, default=lambda v: None if v is None else str(v))
+    print(f'wrote {args.out}')
+
+
+if __name__ == '__main__':
+    main()
