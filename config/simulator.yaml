@@ -5,7 +5,7 @@ simulator:
   ros__parameters:
     # time
     internal_step_s: 0.001          # fixed plant step (read-only)
-    update_period_s: 0.001          # wall timer period (read-only)
+    update_period_s: 0.005          # wall timer period (read-only); 0.001 for 1 kHz streams
     real_time_factor: 1.0           # 1.0 = wall clock
     publish_clock: false            # true: publish /clock and stamp with simulated time
     # plant

@@ -5,9 +5,10 @@ fixed internal step that does not depend on any publish rate, and publishes nois
 topics, ground truth, optionally ``/clock`` and ``/diagnostics`` (topics and QoS in
 :mod:`tyre_soil_ros.interfaces`; the tables are in ``doc/simulator.md``).
 
-Time: a wall (steady) timer with period ``update_period_s`` drives the simulation; each tick
-advances ``update_period_s * real_time_factor / internal_step_s`` internal steps (the
-fractional part is carried to the next tick, so the average is exact). With
+Time: a wall (steady) timer with period ``update_period_s`` drives the simulation, locked to
+the steady clock: each tick advances as many internal steps as the elapsed wall time times
+``real_time_factor`` calls for (nominally ``update_period_s * real_time_factor /
+internal_step_s``; a late tick catches up, see :meth:`SimulatorNode.tick`). With
 ``publish_clock: true`` the node publishes its simulated time on ``/clock`` and stamps
 everything with it; otherwise stamps come from the node clock. Tests call :meth:`advance`
 directly (with ``paused: true``) instead of waiting on wall time.
@@ -19,6 +20,7 @@ drops a command older than ``command_timeout_s``: the force falls back to 0, the
 held where it is.
 """
 
+import math
 import os
 import time
 
@@ -48,8 +50,9 @@ SCHEMA = [
     # -- time ---------------------------------------------------------------------------
     Param('internal_step_s', 0.001, 'Fixed internal integration step of the plant', 's',
           1e-5, 0.01, read_only=True),
-    Param('update_period_s', 0.001, 'Period of the wall-clock timer that advances the '
-          'simulation', 's', 1e-4, 0.1, read_only=True),
+    Param('update_period_s', 0.005, 'Period of the wall-clock timer that advances the '
+          'simulation (steps are done in batches; 0.001 for smooth 1 kHz streams)', 's', 1e-4,
+          0.1, read_only=True),
     Param('real_time_factor', 1.0, 'Simulated seconds per wall second (1.0 = wall clock; '
           'larger runs faster when the machine can)', '', 0.01, 1000.0),
     Param('publish_clock', False, 'Publish /clock with the simulated time and stamp every '
@@ -161,6 +164,9 @@ def build_plant_config(values, library):
         where = values['soil_profile_file'] or default_profile_file()
         raise ProfileError(f'soil_profile: {where}: unknown soil profile {name!r}; known '
                            'profiles: ' + ', '.join(sorted(library)))
+    if values['ctis_min_kpa'] >= values['ctis_max_kpa']:
+        raise ParameterError(f'ctis_min_kpa = {values["ctis_min_kpa"]:g} must be below '
+                             f'ctis_max_kpa = {values["ctis_max_kpa"]:g}')
     ctis = Ctis(pressure_min_kpa=values['ctis_min_kpa'], pressure_max_kpa=values['ctis_max_kpa'],
                 time_constant_s=values['ctis_time_constant_s'],
                 max_rate_kpa_per_s=values['ctis_max_rate_kpa_per_s'])
@@ -205,13 +211,14 @@ class SimulatorNode(Node):
         self.steps = 0
         self._frame = v['frame_id']
         self._clock_mode = bool(v['publish_clock'])
-        self._carry = 0.0
+        self._anchor = None          # (wall time, steps) the simulation is locked to
         self._terrain_changes = 0
         self._last_terrain_error = ''
         self._overruns = 0
         self._ticks = 0
         self._elements_key = None
         self._elements = None
+        self._elements_config = None
 
         library = _library(v, self._library_cache)
         self.plant = Plant(build_plant_config(v, library))
@@ -270,6 +277,9 @@ class SimulatorNode(Node):
                                              self.publish_diagnostics, clock=steady)
         self._diag_mark = (time.monotonic(), 0, 0)
         self._rates = (0.0, 0.0)
+        if self.params['terrain_sequence'] is None:
+            # Declared as a string array without a default: give it an explicit empty value.
+            self.set_parameters([Parameter('terrain_sequence', Parameter.Type.STRING_ARRAY, [])])
         self.get_logger().info(
             f'simulator: plant {v["plant"]}, soil {v["soil_profile"]}, tyre {v["tyre"]}, '
             f'actuation {self.actuation}, step {self.dt * 1e3:g} ms, real-time factor '
@@ -325,6 +335,8 @@ class SimulatorNode(Node):
         if 'actuation' in changed and changed['actuation'] != self.actuation:
             self.get_logger().info(f'actuation {self.actuation} -> {changed["actuation"]}')
             self.actuation = changed['actuation']
+        if 'real_time_factor' in changed or 'paused' in changed:
+            self._anchor = None      # re-lock to the wall clock at the next tick
         self._set_noise(v)
 
     def _set_noise(self, v):
@@ -380,17 +392,38 @@ class SimulatorNode(Node):
 
     # -- stepping -------------------------------------------------------------------------
     def _on_timer(self):
-        if self.params.values['paused']:
-            return
-        start = time.perf_counter()
-        self._carry += self._period * self.params.values['real_time_factor'] / self.dt
-        n = int(self._carry)
-        self._carry -= n
-        if n:
-            self.advance(n)
+        self.tick(time.monotonic())
+
+    def tick(self, wall_s):
+        """Advance to where the wall clock says the simulation should be; return steps done.
+
+        The simulation is locked to the steady clock: after ``wall_s - start`` wall seconds
+        it has done ``(wall_s - start) * real_time_factor / internal_step_s`` steps, so a
+        late or missed timer tick is caught up on the next one (a fixed number of steps per
+        tick would silently run slower than real time whenever the executor misses ticks).
+        A tick does at most four periods' worth of steps; if the machine cannot keep up the
+        lag is dropped (the simulation runs slower than requested) and counted in
+        ``overruns``. Tests call this with synthetic wall times.
+        """
+        v = self.params.values
+        if v['paused']:
+            self._anchor = None
+            return 0
+        rtf = v['real_time_factor']
         self._ticks += 1
-        if time.perf_counter() - start > self._period:
+        if self._anchor is None:
+            self._anchor = (wall_s, self.steps)
+            return 0
+        wall0, steps0 = self._anchor
+        n = steps0 + int((wall_s - wall0) * rtf / self.dt + 1e-9) - self.steps
+        limit = max(1, int(math.ceil(4.0 * self._period * rtf / self.dt)))
+        if n > limit:
             self._overruns += 1
+            n = limit
+            self._anchor = (wall_s, self.steps + n)
+        if n > 0:
+            self.advance(n)
+        return max(n, 0)
 
     def advance(self, n):
         """Advance the plant by ``n`` internal steps, publishing every sample that falls due."""
@@ -486,10 +519,11 @@ class SimulatorNode(Node):
     def elements(self):
         """Model elements at the current state (cached while patch and pressure are unchanged)."""
         plant = self.plant
-        key = (id(plant.config), plant.pressure_kpa, plant.patch_deflection_m)
-        if key != self._elements_key:
+        key = (plant.pressure_kpa, plant.patch_deflection_m)
+        if key != self._elements_key or plant.config is not self._elements_config:
             self._elements = plant.elements()
             self._elements_key = key
+            self._elements_config = plant.config   # a reference: compared by identity
         return self._elements
 
     def _publish_truth(self, stamp, load_n):
