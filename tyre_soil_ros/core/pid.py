@@ -33,8 +33,11 @@ down, DATASHEET sections 1-2):
   less sinkage on the pressure plant).
 """
 
+import bisect
 from dataclasses import dataclass, field, replace
 import math
+
+import numpy as np
 
 from .errors import ParameterError
 from .params import check, Tyre
@@ -270,10 +273,10 @@ class PressureMapping:
     Under load F at the nominal pressure p0 the tyre deflects (F - fa) / Kt(p0) with the
     actuator; the pressure p that gives the same deflection with no force satisfies
     F / Kt(p) = (F - fa) / Kt(p0), i.e. Kt(p) = Kt(p0) F / (F - fa), inverted with the
-    tyre's Kt(p) (DATASHEET section 5; monotone, inverted by bisection), clamped to the
-    CTIS range. For
-    F - fa <= 0 (the actuator would lift the whole load) or F below ``min_load_n`` the
-    mapping is undefined and the maximum (respectively the nominal) pressure is returned.
+    tyre's Kt(p) (DATASHEET section 5; monotone, inverted by table interpolation), clamped
+    to the CTIS range. For F - fa <= 0 (the actuator would lift the whole load) or F below
+    ``min_load_n`` the mapping is undefined and the maximum (respectively the nominal)
+    pressure is returned.
     """
 
     tyre: Tyre = field(default_factory=Tyre)
@@ -292,19 +295,37 @@ class PressureMapping:
                                   tyre.pressure_max_kpa))
 
     def _invert_kt(self, kt):
-        """Pressure with Kt(p) = kt inside the tyre's validity range (Kt increasing in p)."""
-        lo, hi = self.tyre.pressure_min_kpa, self.tyre.pressure_max_kpa
-        if kt <= self._kt(lo):
-            return lo
-        if kt >= self._kt(hi):
-            return hi
-        for _ in range(40):   # bisection: 2^-40 of the range
-            mid = 0.5 * (lo + hi)
-            if self._kt(mid) < kt:
-                lo = mid
-            else:
-                hi = mid
-        return 0.5 * (lo + hi)
+        """Pressure with Kt(p) = kt inside the tyre's validity range (Kt increasing in p).
+
+        Linear interpolation in a table of Kt at the tyre's own table points (if any), the
+        range ends and 64 evenly spaced pressures: exact for the piecewise-linear (and the
+        affine) Kt(p) of :class:`~tyre_soil_ros.core.params.Tyre`.
+        """
+        grid = self.__dict__.get('_grid')
+        if grid is None:
+            tyre = self.tyre
+            lo, hi = tyre.pressure_min_kpa, tyre.pressure_max_kpa
+            points = set(np.linspace(lo, hi, 64).tolist())
+            points.update(p for p in getattr(tyre, 'pressure_table_kpa', ()) if lo <= p <= hi)
+            ps = np.array(sorted(points))
+            kts = np.array([self._kt(p) for p in ps])
+            if np.any(np.diff(kts) <= 0.0):
+                raise ParameterError('PressureMapping: the tyre Kt(p) is not increasing; '
+                                     'the pressure equivalent of a force is undefined')
+            grid = (ps.tolist(), kts.tolist(), self._kt(self.nominal_pressure_kpa))
+            object.__setattr__(self, '_grid', grid)
+        ps, kts = grid[0], grid[1]
+        if kt <= kts[0]:
+            return ps[0]
+        if kt >= kts[-1]:
+            return ps[-1]
+        i = bisect.bisect_right(kts, kt) - 1
+        return ps[i] + (kt - kts[i]) * (ps[i + 1] - ps[i]) / (kts[i + 1] - kts[i])
+
+    def _kt0(self):
+        if '_grid' not in self.__dict__:
+            self._invert_kt(0.0)
+        return self.__dict__['_grid'][2]
 
     def pressure_kpa(self, force_n, load_n):
         """Equivalent pressure setpoint (kPa), clamped to the CTIS limits."""
@@ -314,12 +335,12 @@ class PressureMapping:
             return self.ctis.clamp(self.nominal_pressure_kpa)
         if load_n - force_n <= 0.0:
             return self.ctis.pressure_max_kpa
-        kt = self._kt(self.nominal_pressure_kpa) * load_n / (load_n - force_n)
+        kt = self._kt0() * load_n / (load_n - force_n)
         return self.ctis.clamp(self._invert_kt(kt))
 
     def force_n(self, pressure_kpa, load_n):
         """Inverse: the force equivalent of a pressure, fa = F (1 - Kt(p0) / Kt(p))."""
-        return load_n * (1.0 - self._kt(self.nominal_pressure_kpa) / self._kt(pressure_kpa))
+        return load_n * (1.0 - self._kt0() / self._kt(pressure_kpa))
 
     def force_limits(self, load_n):
         """Force range that maps inside the CTIS pressure range at load F (None if F small)."""
