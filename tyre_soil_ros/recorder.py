@@ -7,6 +7,7 @@ recording costs no deserialisation; they are deserialised later only for analysi
 
 import os
 import shutil
+import time
 
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -24,7 +25,7 @@ class Recorder(Node):
     def __init__(self, topics, name='tyre_soil_recorder', **kwargs):
         super().__init__(name, **kwargs)
         self._types = {}
-        self.messages = []          # (receive time ns, topic, raw bytes)
+        self.messages = []          # (receive time ns on the node clock, wall ns, topic, raw)
         for topic, msg_type, qos in topics:
             resolved = self.resolve_topic_name(topic)
             self._types[resolved] = msg_type
@@ -32,14 +33,16 @@ class Recorder(Node):
 
     def _callback(self, topic):
         def store(raw):
-            self.messages.append((self.get_clock().now().nanoseconds, topic, bytes(raw)))
+            self.messages.append((self.get_clock().now().nanoseconds, time.time_ns(), topic,
+                                  bytes(raw)))
         return store
 
     def decoded(self, topic):
-        """[(receive ns, message)] of one (resolved) topic, deserialised."""
+        """[(wall receive ns, message)] of one topic (relative names are resolved)."""
+        topic = self.resolve_topic_name(topic)
         msg_type = self._types[topic]
-        return [(t, deserialize_message(raw, msg_type))
-                for t, name, raw in self.messages if name == topic]
+        return [(wall, deserialize_message(raw, msg_type))
+                for _, wall, name, raw in self.messages if name == topic]
 
     def write_mcap(self, path):
         """Write everything received to a rosbag2 MCAP folder at ``path`` (replaced)."""
@@ -51,6 +54,6 @@ class Recorder(Node):
         with Writer(path, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
             connections = {topic: writer.add_connection(topic, type_name(t), typestore=typestore)
                            for topic, t in self._types.items()}
-            for stamp, topic, raw in sorted(self.messages, key=lambda m: m[0]):
+            for stamp, _, topic, raw in sorted(self.messages, key=lambda m: m[0]):
                 writer.write(connections[topic], stamp, raw)
         return path
