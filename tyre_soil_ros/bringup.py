@@ -138,8 +138,8 @@ def loop_commands(soil='paper_dense_sand', plant='pressure', actuation='pressure
     common = {'use_sim_time': True} if sim_time else {}
     params = {
         'simulator': {**sim, **extra.get('simulator', {})},
-        'estimator': {**common, 'soil_profile': soil, 'plant': plant,
-                      **extra.get('estimator', {})},
+        # The estimator is not told the soil: its priors come from its own nominal profile.
+        'estimator': {**common, **extra.get('estimator', {})},
         'controller': {**common, 'actuation': actuation, **extra.get('controller', {})},
     }
     nodes = NODES if actuation != 'none' else NODES[:2]
