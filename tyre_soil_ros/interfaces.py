@@ -51,6 +51,12 @@ ESTIMATE_DEFLECTION = ('estimate/deflection', Vector3Stamped, RELIABLE)       # 
 ESTIMATE_STIFFNESS = ('estimate/soil_stiffness', Vector3Stamped, RELIABLE)    # x N/m, y sigma
 #: JointState, names ['wheel', 'soil', 'subsoil']: estimated position and velocity.
 ESTIMATE_STATE = ('estimate/joint_states', JointState, RELIABLE)
+#: JointState, names ['wheel', 'tyre_deflection'] (one per measurement): position = latest
+#: position innovation z - Hx (m), velocity = latest velocity innovation (m/s), effort = latest
+#: normalised innovation squared (NIS, dimensionless, 2 dof; > the gate: rejected).
+ESTIMATE_INNOVATION = ('estimate/innovation', JointState, RELIABLE)
+#: Service std_srvs/Trigger of the estimator (private name ~/reset): re-initialise the filter.
+ESTIMATOR_RESET_SERVICE = '~/reset'
 
 # -- controller -> simulator (commands) -----------------------------------------------------
 #: WrenchStamped: force.z = actuator force fa (N; > 0 pushes the wheel up and the soil down).

@@ -1,0 +1,570 @@
+"""The estimator node: sinkage, tyre deflection and soil stiffness from the sensor topics.
+
+The node converts messages and handles time and parameters; the filter is
+:class:`~tyre_soil_ros.core.estimator.SoilStiffnessEKF` (ROS-free). It subscribes to the
+sensors (``sensors/wheel``, ``sensors/deflection``, ``sensors/load``,
+``sensors/tyre_pressure``, best effort) and the known actuator force
+(``command/actuator_force``), never to ground truth, and publishes the estimates
+(``estimate/*``), the innovation statistics and ``/diagnostics`` (tables in doc/estimator.md).
+
+Time: the filter runs on measurement stamps. A wheel or deflection message stamped later than
+the filter's time first predicts the filter to that stamp (with the load measured at or
+before the start of the interval and the latest fresh actuator force, held over the
+interval), then updates; one stamped at the filter's time only updates; an older one is
+rejected as out of order. The estimates are published, stamped with the measurement stamp,
+once every live position sensor has reported that stamp. While both position sensors are
+silent longer than ``sensor_timeout_s`` a timer predicts the filter forward on the node clock
+(predict-only; estimates stamped with the prediction time) and the estimates are flagged
+invalid once the silence exceeds ``invalid_after_s``.
+"""
+
+from collections import Counter, deque
+import math
+import time
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from . import conversions as conv
+from . import interfaces as itf
+from .core.errors import ParameterError, ProfileError
+from .core.estimator import EstimatorConfig, Gating, Noise, SoilStiffnessEKF
+from .core.params import TYRES
+from .core.profiles import load_library
+from .core.soil import IdentificationOptions
+from .ros_params import Param, ParameterSet
+
+NS = 1_000_000_000
+
+#: Per-topic rejection reasons (stable keys for counters and diagnostics).
+REJECTION_REASONS = ('non_finite', 'wrong_names', 'wrong_length', 'impossible', 'zero_stamp',
+                     'future_stamp', 'stale_stamp', 'out_of_order', 'out_of_range', 'gated')
+
+SCHEMA = [
+    # -- priors and structure -------------------------------------------------------------
+    Param('nominal_profile', 'paper_loose_sand', 'Soil profile whose identification gives '
+          'the priors Ms, Mss (ratio), Cs, the compliance split and the initial stiffness; '
+          'changing it re-initialises the filter'),
+    Param('soil_profile_file', '', 'Extra soil-profile library file (merged over the shipped '
+          'one)', read_only=True),
+    Param('tyre', 'feda', 'Tyre model (Kt, Ct from the measured pressure)',
+          choices=tuple(TYRES), read_only=True),
+    Param('nominal_load_n', 16929.0, 'Load at which the priors are identified', 'N', 1.0,
+          1e6, read_only=True),
+    Param('nominal_pressure_kpa', 276.0, 'Tyre pressure assumed until sensors/tyre_pressure '
+          'reports', 'kPa', 60.0, 700.0, read_only=True),
+    Param('subsoil_compliance_fraction', 0.5, 'Share f of the soil compliance in the '
+          'sub-soil (1/Kss = f/K_soil); not identifiable from the measurements', '', 0.01,
+          0.99, read_only=True),
+    Param('soil_damping_pa_s_per_m', 3.0e4, 'Per-area soil damping R (Cs = R A)', 'Pa*s/m',
+          0.0, 1e7, read_only=True),
+    # -- measurement and process noise (runtime) ------------------------------------------
+    Param('wheel_noise_m', 0.0005, 'Std of the wheel displacement measurement', 'm', 1e-7,
+          1.0),
+    Param('wheel_velocity_noise_mps', 0.01, 'Std of the wheel velocity measurement', 'm/s',
+          1e-7, 1.0),
+    Param('deflection_noise_m', 0.0005, 'Std of the tyre deflection measurement', 'm', 1e-7,
+          1.0),
+    Param('deflection_velocity_noise_mps', 0.01, 'Std of the deflection rate measurement',
+          'm/s', 1e-7, 1.0),
+    Param('load_noise_n', 50.0, 'Std of the load measurement (enters as process noise)', 'N',
+          0.0, 1e5),
+    Param('accel_noise', 0.5, 'White acceleration noise density on wheel and soil masses '
+          '(model mismatch)', 'm/s^2/sqrt(Hz)', 0.0, 1e3),
+    Param('subsoil_accel_noise', 0.05, 'White acceleration noise density on the sub-soil '
+          'mass', 'm/s^2/sqrt(Hz)', 0.0, 1e3),
+    Param('stiffness_walk', 0.003, 'Random-walk density of ln K_soil', '1/sqrt(s)', 0.0, 10.0),
+    Param('mass_walk', 0.003, 'Random-walk density of the log soil-mass scale', '1/sqrt(s)',
+          0.0, 10.0),
+    # -- gating and health (runtime) ------------------------------------------------------
+    Param('gate_chi2', 30.0, 'Outlier gate: maximum NIS of a 2-D update (chi-square, 2 dof)',
+          '', 1.0, 1e6),
+    Param('max_consecutive_rejections', 3, 'Gated updates in a row of one sensor that mean a '
+          'model change (covariance re-opened)', '', 1, 100000),
+    Param('nis_window', 500, 'Updates per NIS consistency window', '', 10, 1000000),
+    Param('nis_alpha', 0.001, 'Two-sided significance of the NIS window bounds', '', 1e-9,
+          0.5),
+    Param('divergence_windows', 3, 'NIS windows in a row above the bound that mean '
+          'divergence (re-initialise)', '', 1, 10000),
+    # -- prior (runtime; applied at the next re-initialisation) ---------------------------
+    Param('initial_stiffness_n_per_m', 0.0, 'Initial K_soil (0: the nominal profile\'s)',
+          'N/m', 0.0, 1e10),
+    Param('initial_log_stiffness_sigma', 1.0, 'Initial std of ln K_soil', '', 1e-3, 10.0),
+    Param('initial_log_mass_sigma', 0.7, 'Initial std of the log soil-mass scale', '', 1e-3,
+          10.0),
+    # -- inputs and timing (runtime) ------------------------------------------------------
+    Param('use_force_command', True, 'Apply command/actuator_force as a known input (false '
+          'when the simulator does not use force actuation)'),
+    Param('force_command_timeout_s', 0.5, 'An actuator force older than this is taken as 0 '
+          '(the simulator\'s watchdog)', 's', 0.001, 60.0),
+    Param('sensor_timeout_s', 0.1, 'A sensor silent longer is reported silent; both position '
+          'sensors silent: predict-only', 's', 0.001, 60.0),
+    Param('invalid_after_s', 0.5, 'Estimates are flagged invalid after this much silence of '
+          'the position sensors', 's', 0.001, 600.0),
+    Param('max_stamp_age_s', 1.0, 'Messages stamped older than this (against the node clock) '
+          'are rejected', 's', 0.001, 3600.0),
+    Param('max_future_s', 0.05, 'Messages stamped further ahead of the node clock are '
+          'rejected', 's', 0.0, 10.0),
+    Param('pressure_time_constant_s', 0.5, 'Low-pass time constant of the measured tyre '
+          'pressure (Kt, Ct follow it)', 's', 0.0, 100.0),
+    Param('valid_stiffness_rel_sigma', 0.2, 'Estimates are flagged invalid while the '
+          'stiffness relative std is above this', '', 1e-4, 100.0),
+    Param('frame_id', 'wheel', 'header.frame_id of the published estimates', read_only=True),
+    Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
+          60.0, read_only=True),
+]
+
+NOISE_KEYS = {'wheel_noise_m': 'wheel_position_m', 'wheel_velocity_noise_mps':
+              'wheel_velocity_mps', 'deflection_noise_m': 'deflection_m',
+              'deflection_velocity_noise_mps': 'deflection_rate_mps',
+              'load_noise_n': 'load_noise_n', 'accel_noise': 'accel_noise',
+              'subsoil_accel_noise': 'subsoil_accel_noise', 'stiffness_walk': 'stiffness_walk',
+              'mass_walk': 'mass_walk'}
+GATING_KEYS = ('gate_chi2', 'max_consecutive_rejections', 'nis_window', 'nis_alpha',
+               'divergence_windows')
+PRIOR_KEYS = ('initial_stiffness_n_per_m', 'initial_log_stiffness_sigma',
+              'initial_log_mass_sigma')
+POSITION_SENSORS = {'wheel': ['wheel'], 'deflection': ['tyre_deflection']}
+
+
+def build_noise(v):
+    """core Noise from parameter values."""
+    return Noise(**{field: float(v[key]) for key, field in NOISE_KEYS.items()})
+
+
+def build_gating(v):
+    """core Gating from parameter values."""
+    return Gating(**{key: v[key] for key in GATING_KEYS})
+
+
+def build_config(v, library):
+    """core EstimatorConfig from parameter values (raises ParameterError/ProfileError)."""
+    name = v['nominal_profile']
+    if name not in library:
+        raise ProfileError(f'nominal_profile = {name!r} is not a known soil profile; known: '
+                           + ', '.join(sorted(library)))
+    options = IdentificationOptions(
+        subsoil_compliance_fraction=v['subsoil_compliance_fraction'],
+        damping_pa_s_per_m=v['soil_damping_pa_s_per_m'])
+    return EstimatorConfig(
+        soil=library[name], tyre=TYRES[v['tyre']], nominal_load_n=v['nominal_load_n'],
+        pressure_kpa=v['nominal_pressure_kpa'], options=options, noise=build_noise(v),
+        gating=build_gating(v), **{key: float(v[key]) for key in PRIOR_KEYS})
+
+
+class EstimatorNode(Node):
+    """Node ``estimator``: the soil-stiffness EKF on the sensor topics."""
+
+    def __init__(self, **kwargs):
+        super().__init__('estimator', **kwargs)
+        self.params = ParameterSet(self, SCHEMA, validate=self._validate,
+                                   on_change=self._on_change)
+        v = self.params.values
+        self._library = load_library([v['soil_profile_file']] if v['soil_profile_file']
+                                     else ())
+        self.filter = SoilStiffnessEKF(build_config(v, self._library))
+        self._frame = v['frame_id']
+        self.rejections = {topic: Counter() for topic in
+                           ('wheel', 'deflection', 'load', 'pressure', 'force')}
+        self.received = Counter()
+        self.published = 0
+        self.resets = 0
+        self.filter_time_ns = None
+        self._pending = {}          # sensor -> (stamp_ns, z) before initialisation
+        self._reported = {}         # sensor -> stamp of its last accepted message
+        self._rx_ns = {}            # sensor -> node-clock time of its last accepted message
+        self._loads = deque(maxlen=64)
+        self._force = None          # (stamp_ns, value)
+        self._pressure_kpa = None
+        self._pressure_stamp = None
+        self._applied_pressure = None
+        self._period_ema = None
+        self._last_pos_stamp = None
+        self.overruns = 0
+        self.callback_us = deque(maxlen=2000)
+        self.predict_only_steps = 0
+        self._last_innovation = {s: ([math.nan, math.nan], math.nan) for s in POSITION_SENSORS}
+
+        def pub(spec):
+            return self.create_publisher(spec[1], spec[0], spec[2])
+        self._pub = {'sinkage': pub(itf.ESTIMATE_SINKAGE),
+                     'deflection': pub(itf.ESTIMATE_DEFLECTION),
+                     'stiffness': pub(itf.ESTIMATE_STIFFNESS),
+                     'state': pub(itf.ESTIMATE_STATE),
+                     'innovation': pub(itf.ESTIMATE_INNOVATION),
+                     'diagnostics': pub(itf.DIAGNOSTICS)}
+        sub = self.create_subscription
+        sub(itf.WHEEL_SENSOR[1], itf.WHEEL_SENSOR[0],
+            lambda m: self._on_position('wheel', m), itf.WHEEL_SENSOR[2])
+        sub(itf.DEFLECTION_SENSOR[1], itf.DEFLECTION_SENSOR[0],
+            lambda m: self._on_position('deflection', m), itf.DEFLECTION_SENSOR[2])
+        sub(itf.LOAD_SENSOR[1], itf.LOAD_SENSOR[0], self._on_load, itf.LOAD_SENSOR[2])
+        sub(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0], self._on_pressure,
+            itf.PRESSURE_SENSOR[2])
+        sub(itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0], self._on_force, itf.FORCE_COMMAND[2])
+        self.create_service(Trigger, itf.ESTIMATOR_RESET_SERVICE, self._on_reset)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics, clock=steady)
+        # Silence watch (node clock, so it follows /clock under use_sim_time).
+        self.create_timer(0.02, self._on_watch)
+        self.get_logger().info(
+            f'estimator: nominal profile {v["nominal_profile"]}, tyre {v["tyre"]}, gate '
+            f'chi2 {v["gate_chi2"]:g}')
+
+    # -- parameters -----------------------------------------------------------------------
+    def _validate(self, values):
+        if values['sensor_timeout_s'] >= values['invalid_after_s']:
+            return (f'sensor_timeout_s = {values["sensor_timeout_s"]:g} must be below '
+                    f'invalid_after_s = {values["invalid_after_s"]:g}')
+        try:
+            build_config(values, getattr(self, '_library', None) or load_library(
+                [values['soil_profile_file']] if values['soil_profile_file'] else ()))
+        except (ParameterError, ProfileError) as exc:
+            return str(exc)
+        return None
+
+    def _on_change(self, changed):
+        v = self.params.values
+        if 'nominal_profile' in changed:
+            self.filter = SoilStiffnessEKF(build_config(v, self._library))
+            self._restart('nominal_profile changed')
+            return
+        if any(k in changed for k in NOISE_KEYS):
+            self.filter.set_noise(build_noise(v))
+        if any(k in changed for k in GATING_KEYS):
+            self.filter.set_gating(build_gating(v))
+        if any(k in changed for k in PRIOR_KEYS):
+            self.filter._config = build_config(v, self._library)
+
+    # -- time -----------------------------------------------------------------------------
+    def now_ns(self):
+        return self.get_clock().now().nanoseconds
+
+    def _stamp_ok(self, topic, stamp):
+        v = self.params.values
+        try:
+            return conv.check_stamp(stamp, self.now_ns(), int(v['max_stamp_age_s'] * NS),
+                                    int(v['max_future_s'] * NS))
+        except conv.MessageError as exc:
+            self.rejections[topic][exc.reason] += 1
+            return None
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _on_load(self, msg):
+        self.received['load'] += 1
+        t = self._stamp_ok('load', msg.header.stamp)
+        if t is None:
+            return
+        try:
+            load = conv.read_force(msg)
+        except conv.MessageError as exc:
+            self.rejections['load'][exc.reason] += 1
+            return
+        if not 0.0 <= load <= 1e6:
+            self.rejections['load']['out_of_range'] += 1
+            return
+        if self._loads and t < self._loads[-1][0]:
+            self.rejections['load']['out_of_order'] += 1
+            return
+        self._loads.append((t, load))
+        self._rx_ns['load'] = self.now_ns()
+
+    def _load_at(self, t_ns):
+        """Latest measured load stamped at or before t (the oldest known if none)."""
+        if not self._loads:
+            return self.params['nominal_load_n']
+        for stamp, value in reversed(self._loads):
+            if stamp <= t_ns:
+                return value
+        return self._loads[0][1]
+
+    def _on_force(self, msg):
+        self.received['force'] += 1
+        t = self._stamp_ok('force', msg.header.stamp)
+        if t is None:
+            return
+        try:
+            force = conv.read_force(msg)
+        except conv.MessageError as exc:
+            self.rejections['force'][exc.reason] += 1
+            return
+        if abs(force) > 1e6:
+            self.rejections['force']['out_of_range'] += 1
+            return
+        self._force = (t, force)
+
+    def _force_at(self, t_ns):
+        v = self.params.values
+        if not v['use_force_command'] or self._force is None:
+            return 0.0
+        stamp, value = self._force
+        return value if t_ns - stamp <= v['force_command_timeout_s'] * NS else 0.0
+
+    def _on_pressure(self, msg):
+        self.received['pressure'] += 1
+        t = self._stamp_ok('pressure', msg.header.stamp)
+        if t is None:
+            return
+        try:
+            kpa = conv.read_pressure(msg) / 1e3
+        except conv.MessageError as exc:
+            self.rejections['pressure'][exc.reason] += 1
+            return
+        tyre = self.filter.config.tyre
+        if not tyre.pressure_min_kpa <= kpa <= tyre.pressure_max_kpa:
+            self.rejections['pressure']['out_of_range'] += 1
+            return
+        if self._pressure_kpa is None or self._pressure_stamp is None:
+            self._pressure_kpa = kpa
+        else:
+            if t <= self._pressure_stamp:
+                self.rejections['pressure']['out_of_order'] += 1
+                return
+            tau = self.params['pressure_time_constant_s']
+            a = 1.0 if tau <= 0.0 else 1.0 - math.exp(-(t - self._pressure_stamp) / NS / tau)
+            self._pressure_kpa += a * (kpa - self._pressure_kpa)
+        self._pressure_stamp = t
+        self._rx_ns['pressure'] = self.now_ns()
+        if self._applied_pressure is None or abs(self._pressure_kpa
+                                                 - self._applied_pressure) > 0.5:
+            self.filter.set_tyre_pressure(self._pressure_kpa)
+            self._applied_pressure = self._pressure_kpa
+
+    # -- position measurements ------------------------------------------------------------
+    def _read_position(self, sensor, msg):
+        names = POSITION_SENSORS[sensor]
+        if list(msg.name) != names:
+            raise conv.MessageError('wrong_names', f'joint names {list(msg.name)}; '
+                                    f'expected {names}')
+        if len(msg.position) != 1 or len(msg.velocity) not in (0, 1):
+            raise conv.MessageError('wrong_length', f'{len(msg.position)} positions, '
+                                    f'{len(msg.velocity)} velocities; expected 1 (and 1)')
+        z = [float(msg.position[0])] + [float(x) for x in msg.velocity]
+        if not all(math.isfinite(x) for x in z):
+            raise conv.MessageError('non_finite', 'measurement contains NaN or inf')
+        return z
+
+    def _on_position(self, sensor, msg):
+        start = time.perf_counter()
+        self.received[sensor] += 1
+        try:
+            self._handle_position(sensor, msg)
+        finally:
+            elapsed = time.perf_counter() - start
+            self.callback_us.append(elapsed * 1e6)
+            # Two position callbacks per measurement period: each must fit in half of it.
+            if self._period_ema is not None and elapsed > self._period_ema / 2:
+                self.overruns += 1
+
+    def _handle_position(self, sensor, msg):
+        t = self._stamp_ok(sensor, msg.header.stamp)
+        if t is None:
+            return
+        try:
+            z = self._read_position(sensor, msg)
+        except conv.MessageError as exc:
+            self.rejections[sensor][exc.reason] += 1
+            return
+        if self.filter_time_ns is None:
+            self._pending[sensor] = (t, z)
+            if len(self._pending) == len(POSITION_SENSORS):
+                self.filter.reset(self._pending['wheel'][1], self._pending['deflection'][1],
+                                  self._load_at(t))
+                self.filter_time_ns = max(s for s, _ in self._pending.values())
+                self._pending = {}
+            self._rx_ns[sensor] = self.now_ns()
+            return
+        if t < self.filter_time_ns:
+            self.rejections[sensor]['out_of_order'] += 1
+            return
+        if t > self.filter_time_ns:
+            self._advance_to(t)
+            if self._last_pos_stamp is not None:
+                period = (t - self._last_pos_stamp) / NS
+                self._period_ema = period if self._period_ema is None else (
+                    0.95 * self._period_ema + 0.05 * period)
+            self._last_pos_stamp = t
+        result = self.filter.update(sensor, z)
+        if not result.accepted and result.reason in ('gated', 'non_finite', 'impossible',
+                                                     'wrong_length'):
+            self.rejections[sensor][result.reason] += 1
+        self._last_innovation[sensor] = (list(result.innovation) + [math.nan] * (
+            2 - len(result.innovation)), result.nis)
+        self._reported[sensor] = t
+        self._rx_ns[sensor] = self.now_ns()
+        if self._all_reported(t):
+            self.publish_estimates(t)
+
+    def _advance_to(self, t_ns):
+        t0 = self.filter_time_ns
+        self.filter.predict((t_ns - t0) / NS, self._load_at(t0), self._force_at(t0))
+        self.filter_time_ns = t_ns
+
+    def _all_reported(self, t_ns):
+        timeout = self.params['sensor_timeout_s'] * NS
+        now = self.now_ns()
+        for sensor in POSITION_SENSORS:
+            if self._reported.get(sensor) == t_ns:
+                continue
+            rx = self._rx_ns.get(sensor)
+            if rx is not None and now - rx <= timeout:
+                return False
+        return True
+
+    def _silence_ns(self, sensors=POSITION_SENSORS):
+        now = self.now_ns()
+        ages = [now - self._rx_ns[s] for s in sensors if s in self._rx_ns]
+        return min(ages) if len(ages) == len(sensors) else None
+
+    def _on_watch(self):
+        """Predict-only while both position sensors are silent beyond the timeout."""
+        if self.filter_time_ns is None:
+            return
+        silence = self._silence_ns()
+        v = self.params.values
+        if silence is None or silence <= v['sensor_timeout_s'] * NS:
+            return
+        now = self.now_ns()
+        if now > self.filter_time_ns:
+            self._advance_to(now)
+            self.predict_only_steps += 1
+            self.publish_estimates(now)
+
+    # -- outputs --------------------------------------------------------------------------
+    def estimate_valid(self):
+        """Initialised, position sensors fresh, filter healthy and stiffness converged."""
+        if self.filter_time_ns is None:
+            return False
+        silence = self._silence_ns()
+        if silence is None or silence > self.params['invalid_after_s'] * NS:
+            return False
+        e = self.filter.estimate()
+        return bool(e.valid and e.stiffness_sigma_n_per_m
+                    <= self.params['valid_stiffness_rel_sigma'] * e.stiffness_n_per_m)
+
+    def publish_estimates(self, t_ns):
+        e = self.filter.estimate()
+        values = (e.sinkage_m, e.sinkage_sigma_m, e.deflection_m, e.deflection_sigma_m,
+                  e.stiffness_n_per_m, e.stiffness_sigma_n_per_m)
+        if not all(math.isfinite(x) for x in values) or not all(
+                math.isfinite(x) for x in e.state):
+            # The core re-initialises on a non-finite state; never publish one.
+            self.rejections['wheel']['non_finite_estimate'] += 1
+            return
+        stamp = conv.ns_to_stamp(t_ns)
+        valid = self.estimate_valid()
+        f = self._frame
+        self._pub['sinkage'].publish(conv.make_scalar(stamp, f, e.sinkage_m,
+                                                      e.sinkage_sigma_m, valid))
+        self._pub['deflection'].publish(conv.make_scalar(stamp, f, e.deflection_m,
+                                                         e.deflection_sigma_m, valid))
+        self._pub['stiffness'].publish(conv.make_scalar(stamp, f, e.stiffness_n_per_m,
+                                                        e.stiffness_sigma_n_per_m, valid))
+        state = conv.make_joint_state(stamp, itf.MASS_NAMES, e.state[:3], e.state[3:],
+                                      [0.0, 0.0, 0.0])
+        state.header.frame_id = f
+        self._pub['state'].publish(state)
+        innov = [self._last_innovation[s] for s in POSITION_SENSORS]
+        msg = conv.make_joint_state(stamp, ['wheel', 'tyre_deflection'],
+                                    [i[0][0] for i in innov], [i[0][1] for i in innov],
+                                    [i[1] for i in innov])
+        msg.header.frame_id = f
+        self._pub['innovation'].publish(msg)
+        self.published += 1
+
+    def _restart(self, why):
+        """Forget the filter time: the next measurements re-initialise the filter."""
+        self.filter_time_ns = None
+        self._pending = {}
+        self._reported = {}
+        self.resets += 1
+        self.get_logger().info(f'estimator re-initialised: {why}')
+
+    def _on_reset(self, request, response):
+        self.filter.reset(reason='service')
+        self._restart('reset service')
+        response.success = True
+        response.message = 're-initialising on the next wheel and deflection measurements'
+        return response
+
+    def diagnostic_status(self):
+        f = self.filter
+        e = f.estimate()
+        problems = []
+        silence = self._silence_ns()
+        v = self.params.values
+        if self.filter_time_ns is None:
+            problems.append('waiting for wheel and deflection measurements')
+        elif silence is not None and silence > v['sensor_timeout_s'] * NS:
+            problems.append(f'position sensors silent for {silence / NS:.2f} s (predict-only)')
+        for s in ('load', 'pressure'):
+            rx = self._rx_ns.get(s)
+            if rx is None or self.now_ns() - rx > v['sensor_timeout_s'] * NS:
+                problems.append(f'{s} sensor silent')
+        if f.nis_state == 'high':
+            problems.append('NIS above its chi-square bound')
+        elif f.nis_state == 'low':
+            problems.append('NIS below its chi-square bound (over-conservative)')
+        if self.overruns:
+            problems.append(f'{self.overruns} callbacks longer than half the measurement '
+                            'period (not keeping up)')
+        cb = sorted(self.callback_us)
+        values = {
+            'valid': self.estimate_valid(), 'sinkage_m': e.sinkage_m,
+            'sinkage_sigma_m': e.sinkage_sigma_m, 'deflection_m': e.deflection_m,
+            'stiffness_n_per_m': e.stiffness_n_per_m,
+            'stiffness_sigma_n_per_m': e.stiffness_sigma_n_per_m,
+            'mass_scale': math.exp(f.x[7]), 'q_scale': f.q_scale,
+            'nis_window_mean': f.last_nis_window_mean, 'nis_state': f.nis_state,
+            'measurement_period_s': self._period_ema or 0.0,
+            'callback_us_mean': sum(cb) / len(cb) if cb else 0.0,
+            'callback_us_max': cb[-1] if cb else 0.0,
+            'callback_us_p99': cb[int(0.99 * (len(cb) - 1))] if cb else 0.0,
+            'overruns': self.overruns, 'published': self.published,
+            'predict_only_steps': self.predict_only_steps, 'resets': self.resets,
+            'tyre_pressure_kpa': self._applied_pressure or v['nominal_pressure_kpa'],
+            'parameter_rejections': self.params.rejections,
+            'last_parameter_rejection': self.params.last_rejection,
+        }
+        for key, count in sorted(f.counters.items()):
+            values[f'filter_{key}'] = count
+        for key, count in sorted(f.reinit_reasons.items()):
+            values[f'reinit_{key}'] = count
+        for topic in ('wheel', 'deflection', 'load', 'pressure', 'force'):
+            values[f'{topic}_received'] = self.received[topic]
+            for reason, count in sorted(self.rejections[topic].items()):
+                values[f'{topic}_rejected_{reason}'] = count
+        level = 'warn' if problems else 'ok'
+        return conv.make_status(f'{self.get_name()}: estimator',
+                                self.get_fully_qualified_name(), level,
+                                '; '.join(problems) if problems else 'tracking', values)
+
+    def publish_diagnostics(self):
+        status = self.diagnostic_status()
+        self._pub['diagnostics'].publish(conv.make_diagnostics(
+            conv.ns_to_stamp(self.now_ns()), [status]))
+        return status
+
+
+def main(args=None):
+    """Entry point of ``ros2 run tyre_soil_ros estimator``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = EstimatorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
