@@ -303,18 +303,18 @@ def test_force_commands_drive_the_plant_and_the_watchdog_falls_back(make_node):
 
 
 def test_pressure_actuation_moves_the_pressure_through_the_ctis_and_holds_on_timeout(make_node):
-    node = make_node(actuation='pressure', load_scenario='constant', command_timeout_s=1.0,
-                     ctis_time_constant_s=0.5, ctis_max_rate_kpa_per_s=1000.0)
+    node = make_node(actuation='pressure', load_scenario='constant', command_timeout_s=0.2,
+                     ctis_time_constant_s=0.1, ctis_max_rate_kpa_per_s=2000.0)
     node.advance(10)
     node._on_pressure_command(conv.make_pressure(conv.ns_to_stamp(node.sim_time_ns), 'w',
                                                  176e3))
-    node.advance(1000)
-    # First-order lag towards 176 kPa, tau 0.5 s, unsaturated (rate 200 kPa/s < 1000):
-    # p(1 s) = 176 + 100 exp(-2) (exact step of the core CTIS).
+    node.advance(200)
+    # First-order lag towards 176 kPa, tau 0.1 s, unsaturated (rate 1000 kPa/s < 2000):
+    # p(0.2 s after the command) = 176 + 100 exp(-2) (exact step of the core CTIS).
     assert node.plant.pressure_kpa == pytest.approx(176.0 + 100.0 * math.exp(-2.0), rel=1e-9)
-    node.advance(2)                                      # the command is 1.0 s old at 1.01 s
+    node.advance(2)                                      # the command is 0.2 s old at 0.21 s
     held = node.plant.pressure_kpa
-    node.advance(1000)                                   # stale: dropped, pressure held
+    node.advance(300)                                    # stale: dropped, pressure held
     assert node.pressure_channel.state == 'timeout'
     assert node.plant.pressure_kpa == held
     assert held < 176.0 + 100.0 * math.exp(-2.0)
