@@ -7,9 +7,9 @@
 controller:
   ros__parameters:
     # PID
-    kp: 1012.7                      # N/m
-    ki: 3722500.0                   # N/(m s)
-    kd: 10.79                       # N s/m (derivative on the measurement)
+    kp: 1409.0                      # N/m
+    ki: 3760100.0                   # N/(m s)
+    kd: 20.01                       # N s/m (derivative on the measurement)
     derivative_filter_s: 0.002
     anti_windup: back_calculation   # back_calculation | conditional | none
     tracking_time_s: 0.05

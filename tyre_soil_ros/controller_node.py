@@ -37,6 +37,7 @@ from .core.params import TYRES
 from .core.pid import (ANTI_WINDUP, ControllerConfig, ERROR_MODES, PidConfig, PressureMapping,
                        SinkageController)
 from .core.plant import Ctis
+from .core.tuning import DEFAULT_GAINS
 from .ros_params import Param, ParameterSet
 
 NS = 1_000_000_000
@@ -50,9 +51,10 @@ REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_
 # (doc/controller.md gives the run and its margins).
 SCHEMA = [
     # -- PID -----------------------------------------------------------------------------
-    Param('kp', 1012.7, 'Proportional gain', 'N/m', 0.0, 1e9),
-    Param('ki', 3.7225e6, 'Integral gain', 'N/(m s)', 0.0, 1e10),
-    Param('kd', 10.79, 'Derivative gain (on the measurement)', 'N s/m', 0.0, 1e8),
+    Param('kp', DEFAULT_GAINS['force'][0], 'Proportional gain', 'N/m', 0.0, 1e9),
+    Param('ki', DEFAULT_GAINS['force'][1], 'Integral gain', 'N/(m s)', 0.0, 1e10),
+    Param('kd', DEFAULT_GAINS['force'][2], 'Derivative gain (on the measurement)', 'N s/m',
+          0.0, 1e8),
     Param('derivative_filter_s', 0.002, 'Time constant of the first-order derivative filter',
           's', 0.0, 10.0),
     Param('anti_windup', 'back_calculation', 'Anti-windup method', choices=ANTI_WINDUP),
