@@ -458,10 +458,13 @@ def test_process_truth_noise_soil_switch_and_parameter_rejection(domain_id, tmp_
             i = int(round(stamp / (dt * NS)))
             np.testing.assert_allclose(msg.position, [ref.wheel_m[i], ref.soil_m[i],
                                                       ref.subsoil_m[i]], atol=1e-9)
+        assert max(m.position[1] for m in truth) > 0.005        # the step response is in it
 
         # 2. Sensor noise std (load: residual to the known step scenario; pressure constant).
         load = build_load(node_values)
-        res = np.array([m.wrench.force.z - load(conv.stamp_to_ns(m.header.stamp) / NS)
+        # The node evaluates F at step index * dt: do the same (no rounding at the step edge).
+        res = np.array([m.wrench.force.z
+                        - load(round(conv.stamp_to_ns(m.header.stamp) / (dt * NS)) * dt)
                         for m in loads])
         lo, hi = std_bounds(res.size, 80.0)
         assert res.size > 100 and lo < res.std(ddof=1) < hi
