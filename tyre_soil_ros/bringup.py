@@ -50,8 +50,9 @@ def find_executable(name):
 def _ros_value(value):
     if isinstance(value, bool):
         return 'true' if value else 'false'
-    if isinstance(value, (list, tuple)):
-        return '[' + ','.join(_ros_value(v) for v in value) + ']'
+    if isinstance(value, (list, tuple)):    # YAML flow sequence; strings quoted
+        return '[' + ','.join(f"'{v}'" if isinstance(v, str) else _ros_value(v)
+                              for v in value) + ']'
     if isinstance(value, str):
         return value if value else "''"
     return repr(value)

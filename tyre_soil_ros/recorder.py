@@ -25,9 +25,11 @@ class Recorder(Node):
     def __init__(self, topics, name='tyre_soil_recorder', **kwargs):
         super().__init__(name, **kwargs)
         self._types = {}
+        self._resolved = {}
         self.messages = []          # (receive time ns on the node clock, wall ns, topic, raw)
         for topic, msg_type, qos in topics:
             resolved = self.resolve_topic_name(topic)
+            self._resolved[topic] = resolved
             self._types[resolved] = msg_type
             self.create_subscription(msg_type, topic, self._callback(resolved), qos, raw=True)
 
@@ -39,7 +41,7 @@ class Recorder(Node):
 
     def decoded(self, topic):
         """[(wall receive ns, message)] of one topic (relative names are resolved)."""
-        topic = self.resolve_topic_name(topic)
+        topic = self._resolved.get(topic, topic)
         msg_type = self._types[topic]
         return [(wall, deserialize_message(raw, msg_type))
                 for _, wall, name, raw in self.messages if name == topic]
