@@ -502,7 +502,8 @@ def test_process_truth_noise_soil_switch_and_parameter_rejection(domain_id, tmp_
         assert values['parameter_rejections'] == '1'
         assert float(values['achieved_step_rate_hz']) > 0.0
         assert proc.alive()
-    assert proc.proc.returncode is not None
+    # SIGINT is a clean shutdown (even in the middle of a publishing timer callback).
+    assert proc.proc.returncode == 0, log.read_text()[-2000:]
 
 
 def _schema_defaults():

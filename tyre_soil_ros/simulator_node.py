@@ -628,10 +628,17 @@ def main(args=None):
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, ParameterError, ProfileError) as exc:
-        # Invalid parameters at start-up (the message names parameter, file, profile, key).
-        rclpy.logging.get_logger('simulator').fatal(str(exc))
-        code = 1
+    except Exception as exc:  # noqa: BLE001 - decided below
+        if node is not None and not rclpy.ok():
+            # SIGINT shut the context down while a timer callback was publishing (rclpy
+            # raises RCLError 'publisher's context is invalid'): a normal shutdown.
+            pass
+        elif node is None and isinstance(exc, (ValueError, ParameterError, ProfileError)):
+            # Invalid parameters at start-up (the message names parameter, file, profile, key).
+            rclpy.logging.get_logger('simulator').fatal(str(exc))
+            code = 1
+        else:
+            raise
     finally:
         if node is not None:
             node.destroy_node()
