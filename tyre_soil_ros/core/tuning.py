@@ -66,7 +66,7 @@ DEFAULT_CONSTRAINTS = {
 #: (seed 0) on dry sand LLL, FEDA at 276 kPa and 16 929 N (``tyre-soil tune``, doc/controller.md):
 #: ``force``: paper plant, force actuation; ``pressure``: pressure plant, pressure actuation
 #: (Kd fixed at 0: the CTIS lag and rate limit make a derivative term useless).
-DEFAULT_GAINS = {'force': (1409.0, 3.7601e6, 20.01), 'pressure': (1.4608e5, 8.8892e5, 0.0)}
+DEFAULT_GAINS = {'force': (1409.0, 3.7601e6, 20.01), 'pressure': (3392.1, 9.7702e5, 0.0)}
 
 #: Default horizon and step of the tuning simulations per actuation (s).
 DEFAULT_HORIZON = {'force': (5.0, 2e-3), 'pressure': (45.0, 0.02)}

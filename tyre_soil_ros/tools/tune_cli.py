@@ -101,8 +101,9 @@ def plot(path, before, after, constraints, result):
         band = constraints.settling_band
         ax.plot([0, constraints.max_settling_time_s], [f * (1 + constraints.max_overshoot)] * 2,
                 'k--', lw=1, label='overshoot bound')
-        ax.plot([constraints.max_rise_time_s, constraints.max_settling_time_s], [0.9 * f] * 2,
-                'k:', lw=1, label='rise bound (90 %)')
+        ax.plot([constraints.max_rise_time_s] * 2, [0.0, 0.9 * f], 'k:', lw=1,
+                label='90 % reached by (rise bound)')
+        ax.plot([constraints.max_rise_time_s], [0.9 * f], 'kv', ms=5)
         ax.plot([constraints.max_settling_time_s, t_end], [f * (1 + band)] * 2, 'r--', lw=1,
                 label=f'settling band +-{band:.0%}')
         ax.plot([constraints.max_settling_time_s, t_end], [f * (1 - band)] * 2, 'r--', lw=1)
