@@ -417,6 +417,8 @@ def test_readme_parameter_table_lists_every_parameter():
         doc = f.read()
     for p in SCHEMA:
         assert f'`{p.name}`' in doc, p.name
+    # The doc carries the current generated table (terrain_sequence's typed default as []).
+    assert table.replace('`<Type.STRING_ARRAY: 9>`', '`[]`') in doc
 
 
 # -- process level: the real executable -------------------------------------------------------
