@@ -1,0 +1,334 @@
+"""The ROS loop at a 1 ms internal step (issue 7, part 2); prints a table, writes ros_loop.json.
+
+    python bench/bench_ros_loop.py [--quick] [--window S]
+
+Starts the real executables (simulator, estimator, controller; ``bringup.loop_commands`` /
+``Loop``, with PYTHONPATH = this source tree) on a private ROS_DOMAIN_ID (80-99), and an
+in-process peer (this script) that subscribes to ``sensors/wheel``, ``command/tyre_pressure``
+and ``/diagnostics`` and stamps each arrival with the system clock (the clock the nodes stamp
+with: no sim time, real_time_factor 1, one machine). After the controller answers and a 1 s
+warm-up, over a window of ``--window`` seconds:
+
+* achieved simulator step rate: Delta ``steps`` / Delta stamp of the simulator's
+  /diagnostics (its own counter), and ``overruns`` (ticks that had to drop lag);
+* publish period jitter: p50/p99 of the inter-arrival time of ``sensors/wheel`` at the peer;
+* end-to-end latency: for every pressure command whose stamp equals a wheel measurement's
+  stamp (the controller stamps a command with the estimate it answers, the estimator stamps an
+  estimate with its measurement), arrival of the command at the peer minus that stamp
+  (p50/p99); split into sensor age (wheel arrival - stamp; includes the simulator's back-dating
+  of samples within a batched tick) and estimator + controller (command arrival - wheel
+  arrival);
+* CPU per node: Delta (utime + stime) of /proc/<pid>/stat over the window / window, in cores;
+  resident memory: VmRSS (and peak VmHWM) from /proc/<pid>/status at the end.
+
+Configurations: the bringup default (pressure plant, pressure actuation, paper_dense_sand,
+5 ms timer, 200 Hz sensors) and the 1 kHz loop (1 ms timer, wheel/deflection/load at
+1 kHz) with the nodes' own main() (SingleThreadedExecutor), then the 1 kHz loop with every
+node spun by MultiThreadedExecutor and by EventsExecutor (spin_once) through
+``bench/run_node.py``, and a two-process ping-pong (``bench/pingpong.py``) at 1 kHz per
+executor. The peer's own CPU is reported: on two cores it competes with the nodes.
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+_OPENBLAS = os.environ.get('OPENBLAS_NUM_THREADS')   # before common sets its default
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from common import BENCH_DIR, machine_info, REPO, table, write_result  # noqa: E402
+
+import json  # noqa: E402
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+
+from tyre_soil_ros import interfaces as itf  # noqa: E402
+from tyre_soil_ros.bringup import Loop, loop_commands  # noqa: E402
+
+NS = 1_000_000_000
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+DOMAIN_BASE = int(os.environ.get('BENCH_DOMAIN_BASE', '80'))
+LOG_DIR = os.path.join(REPO, 'build', 'bench_logs')
+
+#: The 1 kHz loop: simulator timer and measurement streams at 1 ms.
+KHZ = {'update_period_s': 0.001, 'wheel_rate_hz': 1000.0, 'deflection_rate_hz': 1000.0,
+       'load_rate_hz': 1000.0}
+
+
+def node_env(domain_id):
+    """Environment of the node processes: source tree first, private domain, UDP only."""
+    env = dict(os.environ)
+    if _OPENBLAS is None:
+        env.pop('OPENBLAS_NUM_THREADS', None)   # the nodes choose for themselves
+    else:
+        env['OPENBLAS_NUM_THREADS'] = _OPENBLAS
+    path = env.get('PYTHONPATH', '')
+    env['PYTHONPATH'] = REPO + (os.pathsep + path if path else '')
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1')
+    env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
+    return env
+
+
+def proc_cpu_s(pid):
+    """utime + stime of a process (all threads) in seconds, from /proc/<pid>/stat."""
+    with open(f'/proc/{pid}/stat', encoding='ascii') as stream:
+        fields = stream.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def proc_memory_mb(pid):
+    """(VmRSS, VmHWM) in MB from /proc/<pid>/status."""
+    out = {}
+    with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+        for line in stream:
+            key, _, value = line.partition(':')
+            if key in ('VmRSS', 'VmHWM'):
+                out[key] = int(value.split()[0]) / 1024.0
+    return out.get('VmRSS'), out.get('VmHWM')
+
+
+def slug(text):
+    return ''.join(c if c.isalnum() else '_' for c in text).strip('_').lower()
+
+
+def stamp_ns(stamp):
+    return stamp.sec * NS + stamp.nanosec
+
+
+class LoopPeer:
+    """In-process observer of the loop on a private Context."""
+
+    def __init__(self, domain_id):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('bench_loop_peer', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.wheel, self.command, self.diag = [], [], []
+        topic, msg_type, qos = itf.WHEEL_SENSOR
+        self.node.create_subscription(msg_type, topic, self._on_wheel, qos)
+        topic, msg_type, qos = itf.PRESSURE_COMMAND
+        self.node.create_subscription(msg_type, topic, self._on_command, qos)
+        topic, msg_type, qos = itf.DIAGNOSTICS
+        self.node.create_subscription(msg_type, topic, self._on_diag, qos)
+
+    def _on_wheel(self, msg):
+        self.wheel.append((time.time_ns(), stamp_ns(msg.header.stamp)))
+
+    def _on_command(self, msg):
+        self.command.append((time.time_ns(), stamp_ns(msg.header.stamp)))
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'achieved_step_rate_hz' in values:
+                self.diag.append((stamp_ns(msg.header.stamp), int(values['steps']),
+                                  int(values.get('overruns', 0))))
+
+    def clear(self):
+        self.wheel.clear()
+        self.command.clear()
+        self.diag.clear()
+
+    def spin_for(self, seconds, until=None):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if until is not None and until():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return until() if until is not None else True
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def percentiles(values, scale=1.0):
+    v = np.asarray(values, dtype=float) * scale
+    if v.size == 0:
+        return None, None
+    return float(np.percentile(v, 50)), float(np.percentile(v, 99))
+
+
+def loop_commands_for(executor, extra):
+    cmds = loop_commands(soil='paper_dense_sand', plant='pressure', actuation='pressure',
+                         scenario='step', extra={'simulator': dict(extra)})
+    if executor == 'main':
+        return cmds
+    runner = os.path.join(BENCH_DIR, 'run_node.py')
+    return {name: [sys.executable, runner, name, executor, *cmd[1:]]
+            for name, cmd in cmds.items()}
+
+
+def measure_loop(label, executor, extra, domain_id, window_s):
+    """Run the three nodes, observe them for ``window_s``; return a row dict."""
+    row = {'figure': label, 'executor': executor, 'window_s': window_s}
+    env = node_env(domain_id)
+    cmds = loop_commands_for(executor, extra)
+    loop = Loop(cmds, env=env, log_dir=os.path.join(LOG_DIR, slug(label)))
+    peer = LoopPeer(domain_id)
+    try:
+        loop.start()
+        answered = peer.spin_for(30.0, until=lambda: len(peer.command) >= 20
+                                 or bool(loop.failed()))
+        if not answered or loop.failed():
+            row['error'] = ('no commands within 30 s' if answered is False
+                            else f'exited: {loop.failed()}')
+            return row
+        peer.spin_for(1.0)
+        peer.clear()
+        pids = {n: p.pid for n, p in loop.processes.items()}
+        cpu0 = {n: proc_cpu_s(pid) for n, pid in pids.items()}
+        own0 = time.process_time()
+        t0 = time.monotonic()
+        peer.spin_for(window_s)
+        wall = time.monotonic() - t0
+        cpu1 = {n: proc_cpu_s(pid) for n, pid in pids.items()}
+        own1 = time.process_time()
+        memory = {n: proc_memory_mb(pid) for n, pid in pids.items()}
+        dead = loop.failed()
+    finally:
+        peer_data = (list(peer.wheel), list(peer.command), list(peer.diag))
+        peer.close()
+        loop.stop()
+    if dead:
+        row['error'] = f'exited during the window: {dead}'
+    wheel, command, diag = (np.asarray(d, dtype=np.int64).reshape(-1, w)
+                            for d, w in zip(peer_data, (2, 2, 3)))
+    for name in pids:
+        row[f'cpu_{name}'] = (cpu1[name] - cpu0[name]) / wall
+        row[f'rss_{name}_mb'], row[f'hwm_{name}_mb'] = memory[name]
+    row['cpu_nodes'] = sum(row[f'cpu_{n}'] for n in pids)
+    row['cpu_peer'] = (own1 - own0) / wall
+    row['rss_max_mb'] = max(row[f'rss_{n}_mb'] for n in pids)
+    if len(diag) >= 2:
+        row['step_rate_hz'] = float((diag[-1, 1] - diag[0, 1])
+                                    / ((diag[-1, 0] - diag[0, 0]) / NS))
+        row['overruns'] = int(diag[-1, 2] - diag[0, 2])
+    if len(wheel) >= 2:
+        period = np.diff(wheel[:, 0]) / 1e6
+        row['period_p50_ms'], row['period_p99_ms'] = percentiles(period)
+        row['stamp_period_ms'] = float(np.median(np.diff(wheel[:, 1])) / 1e6)
+        row['wheel_rate_hz'] = len(wheel) / wall
+        row['sensor_age_p50_ms'], row['sensor_age_p99_ms'] = percentiles(
+            wheel[:, 0] - wheel[:, 1], 1e-6)
+    arrival = {int(s): int(r) for r, s in wheel}
+    matched = [(int(r), int(s), arrival[int(s)]) for r, s in command if int(s) in arrival]
+    row['commands'] = len(command)
+    row['answered_fraction'] = len(matched) / max(len(wheel), 1)
+    if matched:
+        m = np.asarray(matched, dtype=np.int64)
+        row['e2e_p50_ms'], row['e2e_p99_ms'] = percentiles(m[:, 0] - m[:, 1], 1e-6)
+        row['loop_p50_ms'], row['loop_p99_ms'] = percentiles(m[:, 0] - m[:, 2], 1e-6)
+    return row
+
+
+def measure_pingpong(executor, domain_id, window_s, rate_hz=1000.0):
+    """Two processes of bench/pingpong.py; return a row dict."""
+    env = node_env(domain_id)
+    script = os.path.join(BENCH_DIR, 'pingpong.py')
+    pong = subprocess.Popen([sys.executable, script, 'pong', executor], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    row = {'figure': f'ping-pong 1 kHz, {executor}', 'executor': executor}
+    try:
+        time.sleep(0.5)
+        warmup = 2.0
+        ping = subprocess.Popen([sys.executable, script, 'ping', executor, '--rate',
+                                 str(rate_hz), '--warmup', str(warmup), '--duration',
+                                 str(window_s)], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, start_new_session=True, text=True)
+        time.sleep(warmup + 1.0)
+        c0, t0 = proc_cpu_s(pong.pid), time.monotonic()
+        try:
+            out, _ = ping.communicate(timeout=window_s + 30.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(ping.pid, 9)
+            ping.wait()
+            row['error'] = 'ping timed out'
+            return row
+        c1, t1 = proc_cpu_s(pong.pid), time.monotonic()
+        lines = [line for line in out.splitlines() if line.startswith('{')]
+        if not lines:
+            row['error'] = f'ping printed nothing (exit {ping.returncode})'
+            return row
+        data = json.loads(lines[-1])
+        row.update(data)
+        row['cpu_pong'] = (c1 - c0) / (t1 - t0)
+        row['e2e_p50_ms'] = data.get('rtt_p50_us', float('nan')) / 1e3
+        row['e2e_p99_ms'] = data.get('rtt_p99_us', float('nan')) / 1e3
+        row['cpu_nodes'] = data['ping_cpu_fraction'] + row['cpu_pong']
+        row['lost_fraction'] = 1.0 - data['received'] / max(data['sent'], 1)
+    finally:
+        try:
+            os.killpg(pong.pid, 2)
+            pong.wait(5.0)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            pass
+        try:
+            os.killpg(pong.pid, 9)
+        except ProcessLookupError:
+            pass
+        pong.wait()
+    return row
+
+
+LOOP_COLUMNS = [('figure', 'configuration'), ('step_rate_hz', 'steps/s'),
+                ('overruns', 'overruns'), ('period_p50_ms', 'period p50 ms'),
+                ('period_p99_ms', 'p99 ms'), ('e2e_p50_ms', 'e2e p50 ms'),
+                ('e2e_p99_ms', 'e2e p99 ms'), ('loop_p99_ms', 'est+ctl p99 ms'),
+                ('answered_fraction', 'answered'), ('cpu_simulator', 'CPU sim'),
+                ('cpu_estimator', 'CPU est'), ('cpu_controller', 'CPU ctl'),
+                ('cpu_nodes', 'CPU total'), ('rss_max_mb', 'max RSS MB'),
+                ('cpu_peer', 'CPU peer')]
+PING_COLUMNS = [('figure', 'configuration'), ('timer_rate_hz', 'timer Hz'),
+                ('rtt_p50_us', 'RTT p50 us'), ('rtt_p99_us', 'RTT p99 us'),
+                ('lost_fraction', 'lost'), ('ping_cpu_fraction', 'CPU ping'),
+                ('cpu_pong', 'CPU pong')]
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--quick', action='store_true', help='short windows, fewer runs')
+    parser.add_argument('--window', type=float, default=None, help='window per run (s)')
+    args = parser.parse_args(argv)
+    window = args.window or (4.0 if args.quick else 12.0)
+    runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', {}),
+            ('1 kHz loop, main() = SingleThreaded', 'main', KHZ),
+            ('1 kHz loop, MultiThreaded', 'multi', KHZ),
+            ('1 kHz loop, Events (spin_once)', 'events', KHZ)]
+    if args.quick:
+        runs = runs[:2]
+    info = machine_info()
+    rows = []
+    for i, (label, executor, extra) in enumerate(runs):
+        print(f'... {label}', file=sys.stderr, flush=True)
+        rows.append(measure_loop(label, executor, extra, DOMAIN_BASE + i, window))
+    ping_rows = []
+    for j, executor in enumerate(('single', 'multi', 'events')):
+        print(f'... ping-pong {executor}', file=sys.stderr, flush=True)
+        ping_rows.append(measure_pingpong(executor, DOMAIN_BASE + 10 + j,
+                                          window / 2 if not args.quick else 3.0))
+    print(table(rows, LOOP_COLUMNS, title=f'ROS loop ({info["cpus"]} CPUs, '
+                                          f'{info["cpu_model"]}, load '
+                                          f'{info["load_average_1_5_15"]})'))
+    for r in rows + ping_rows:
+        if 'error' in r:
+            print(f'  {r["figure"]}: ERROR {r["error"]}')
+    print()
+    print(table(ping_rows, PING_COLUMNS, title='Executor ping-pong (two processes, 1 kHz)'))
+    path = write_result('ros_loop', rows, pingpong=ping_rows, columns=LOOP_COLUMNS,
+                        ping_columns=PING_COLUMNS, window_s=window,
+                        targets={'cpu_nodes': '< 1 core', 'e2e_p99_ms': '< 3',
+                                 'rss_max_mb': '< 150'})
+    print(f'wrote {path}')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,110 @@
+"""Minimal two-process ping-pong to compare rclpy executors (benchmark helper, issue 7).
+
+    python bench/pingpong.py pong EXECUTOR
+    python bench/pingpong.py ping EXECUTOR --rate 1000 --warmup 2 --duration 8
+
+``ping`` publishes a stamped 3-joint JointState (the size of the package's mass topics) on
+``bench/ping`` from a wall timer at ``--rate`` Hz; ``pong`` echoes each message unchanged on
+``bench/pong``; ``ping`` takes the round trip as its clock now minus the echoed stamp (same
+process clock, so no clock offset). After the window ``ping`` prints one JSON line with the
+round-trip percentiles, messages sent/received, the timer's achieved rate and its own CPU.
+EXECUTOR is single | multi | events (EventsExecutor driven by spin_once).
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from run_node import EXECUTORS, make_executor  # noqa: E402
+from tyre_soil_ros.interfaces import RELIABLE  # noqa: E402
+
+
+class Pong(Node):
+    def __init__(self, **kwargs):
+        super().__init__('bench_pong', **kwargs)
+        self.pub = self.create_publisher(JointState, 'bench/pong', RELIABLE)
+        self.create_subscription(JointState, 'bench/ping', self.pub.publish, RELIABLE)
+
+
+class Ping(Node):
+    def __init__(self, rate_hz, **kwargs):
+        super().__init__('bench_ping', **kwargs)
+        self.pub = self.create_publisher(JointState, 'bench/ping', RELIABLE)
+        self.create_subscription(JointState, 'bench/pong', self.on_pong, RELIABLE)
+        self.msg = JointState(name=['wheel', 'soil', 'subsoil'], position=[0.0] * 3,
+                              velocity=[0.0] * 3, effort=[0.0] * 3)
+        self.rtt_ns = []
+        self.sent = 0
+        self.recording = False
+        self.create_timer(1.0 / rate_hz, self.on_timer)
+
+    def on_timer(self):
+        self.msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub.publish(self.msg)
+        if self.recording:
+            self.sent += 1
+
+    def on_pong(self, msg):
+        if self.recording:
+            now = self.get_clock().now().nanoseconds
+            self.rtt_ns.append(now - (msg.header.stamp.sec * 1_000_000_000
+                                      + msg.header.stamp.nanosec))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('role', choices=('ping', 'pong'))
+    parser.add_argument('executor', choices=EXECUTORS)
+    parser.add_argument('--rate', type=float, default=1000.0)
+    parser.add_argument('--warmup', type=float, default=2.0)
+    parser.add_argument('--duration', type=float, default=8.0)
+    args, ros_args = parser.parse_known_args(argv)
+    rclpy.init(args=[sys.argv[0], *ros_args])
+    node = Pong() if args.role == 'pong' else Ping(args.rate)
+    executor = make_executor(args.executor)
+    executor.add_node(node)
+    try:
+        if args.role == 'pong':
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+            return 0
+        start = time.monotonic()
+        mark = None
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.01)
+            now = time.monotonic()
+            if mark is None and now - start >= args.warmup:
+                node.recording = True
+                mark = (now, time.process_time())
+            if mark is not None and now - mark[0] >= args.duration:
+                break
+        wall = time.monotonic() - mark[0]
+        cpu = time.process_time() - mark[1]
+        rtt = np.asarray(node.rtt_ns, dtype=float) / 1e3
+        out = {'executor': args.executor, 'rate_hz': args.rate, 'window_s': wall,
+               'sent': node.sent, 'received': int(rtt.size),
+               'timer_rate_hz': node.sent / wall, 'ping_cpu_fraction': cpu / wall}
+        if rtt.size:
+            out.update({f'rtt_p{q}_us': float(np.percentile(rtt, q)) for q in (50, 90, 99)})
+            out['rtt_max_us'] = float(rtt.max())
+        print(json.dumps(out), flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
