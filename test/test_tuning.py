@@ -188,3 +188,41 @@ def test_tune_cli_runs(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert set(report['margins']) == {'overshoot', 'rise_time_s', 'settling_time_s'}
     assert out.stat().st_size > 10_000
+
+
+def test_target_mode_on_pressure_plant_sign_and_ctis_limit(pressure_plant):
+    """Target mode, e = Zs_target - Zs, positive gains are stabilising: 60 s asking for an
+    unreachable 50 mm (the CTIS minimum 100 kPa gives 77.4 mm) holds the pressure at the
+    minimum with the PID output at the force equivalent of that limit (no runaway), then a
+    target of 90 mm is reached, with at most 10 % overshoot of the step. (The target change
+    goes through the bumpless set_config, which re-initialises the integral.)"""
+    from tyre_soil_ros.core.pid import SinkageController
+    from tyre_soil_ros.core.plant import Plant
+    from tyre_soil_ros.core.model import static_state
+    cc = controller_config((1e4, 5e4, 0.0), 'pressure', pressure_plant).with_(
+        mode='target', target_sinkage_m=0.05)
+    plant = Plant(pressure_plant, x0=static_state(pressure_plant.nominal_elements(), LOAD))
+    plant.patch_deflection_m = plant.static_patch_deflection(LOAD)
+    ctrl = SinkageController(cc)
+    dt = 0.02
+    at_min = 0
+    after = []
+    for i in range(int(130.0 / dt)):
+        if i == int(60.0 / dt):
+            start = plant.sinkage_m
+            ctrl.set_config(cc.with_(target_sinkage_m=0.09))
+        cmd = ctrl.update(plant.sinkage_m, plant.deflection_m, LOAD, dt)
+        plant.step(dt, LOAD, 0.0, cmd.pressure_kpa)
+        if i < int(60.0 / dt):
+            at_min += plant.pressure_kpa < 101.0
+            if i == int(60.0 / dt) - 1:
+                limit = ctrl.config.mapping.force_limits(LOAD)[0]
+                assert cmd.force_n == pytest.approx(limit, rel=1e-9)
+        else:
+            after.append(plant.sinkage_m)
+    after = np.array(after)
+    assert at_min * dt > 15.0                           # held at the CTIS minimum
+    assert start == pytest.approx(0.0774, abs=5e-4)
+    assert np.mean(after[-250:]) == pytest.approx(0.09, abs=5e-4)
+    overshoot = (after.max() - 0.09) / (0.09 - start)
+    assert overshoot <= 0.10
