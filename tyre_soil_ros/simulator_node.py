@@ -24,30 +24,25 @@ import math
 import os
 import time
 
-# The plant works on 6x6 and 8x8 matrices: BLAS threads only contend with the executor and
-# the DDS threads. Measured here (2 cores, loaded): a step of the paper plant while the
-# pressure moves (one scipy expm) took 1.5 ms with the default OpenBLAS threads and 0.11 ms
-# with one. It must be set before numpy/scipy load OpenBLAS (when run as the executable).
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+# (OPENBLAS_NUM_THREADS=1 is set by the package's __init__, before numpy loads.)
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from rclpy.clock import Clock, ClockType  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-
-from . import conversions as conv  # noqa: E402
-from . import interfaces as itf  # noqa: E402
-from .core.errors import ParameterError, ProfileError  # noqa: E402
-from .core.plant import ACTUATIONS, Ctis, Plant, PlantConfig, PLANTS  # noqa: E402
-from .core.params import TYRES  # noqa: E402
-from .core.profiles import default_profile_file, load_profiles  # noqa: E402
-from .core.sensors import (CommandChannel, noise_streams, RateDivider,  # noqa: E402
+from . import conversions as conv
+from . import interfaces as itf
+from .core.errors import ParameterError, ProfileError
+from .core.plant import ACTUATIONS, Ctis, Plant, PlantConfig, PLANTS
+from .core.params import TYRES
+from .core.profiles import default_profile_file, load_profiles
+from .core.sensors import (CommandChannel, noise_streams, RateDivider,
                            REJECTION_REASONS, TerrainSequence)
-from .core.simulation import LoadScenario, SCENARIOS  # noqa: E402
-from .core.soil import IdentificationOptions, STIFFNESS_KINDS  # noqa: E402
-from .ros_params import Param, ParameterSet  # noqa: E402
+from .core.simulation import LoadScenario, SCENARIOS
+from .core.soil import IdentificationOptions, STIFFNESS_KINDS
+from .ros_params import Param, ParameterSet
 
 NS = 1_000_000_000
 

@@ -16,6 +16,7 @@ wheel: state [Zs, Zss, Zs', Zss'], input [F].
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 from scipy.signal import cont2discrete
 
 from .params import check, ModelElements
@@ -84,6 +85,20 @@ def discretise(a, b, dt):
     ad, bd, _, _, _ = cont2discrete((a, b, np.eye(n), np.zeros((n, b.shape[1]))), dt,
                                     method='zoh')
     return ad, bd
+
+
+def zoh(a, b, dt):
+    """Exact ZOH discretisation by one matrix exponential of [[A, B], [0, 0]] dt.
+
+    The same result as :func:`discretise` (scipy.signal.cont2discrete), without its
+    bookkeeping: the plants call it in their stepping loop.
+    """
+    n, m = b.shape
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n] = a * dt
+    aug[:n, n:] = b * dt
+    phi = expm(aug)
+    return phi[:n, :n], phi[:n, n:]
 
 
 def static_state(e: ModelElements, load_n, force_n=0.0):

@@ -5,7 +5,8 @@ Two plants (DESIGN "Two plants, two actuators"):
 * ``paper``: the linear three-mass model of Emam et al. (2011) with constant soil elements
   identified once at the nominal pressure and load. Kt and Ct follow the current tyre pressure
   (DATASHEET section 5), which only changes when pressure actuation is used. Stepped with the
-  exact ZOH discretisation (cached per dt and pressure).
+  exact ZOH discretisation, refreshed when the pressure has moved by more than a relative
+  ``refresh_tolerance`` (1e-4: Kt within 0.01 % of its exact value).
 * ``pressure``: soil stiffness and damping follow the contact patch (DATASHEET section 3)
   and Kt, Ct follow the current pressure. The patch is that of the *patch deflection*: the
   static tyre deflection under the current load at the current pressure, F / Kt(p), passed
@@ -36,10 +37,9 @@ from dataclasses import dataclass, field, replace
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from .errors import ParameterError
-from .model import discretise, state_matrices, STATE_NAMES, static_state
+from .model import state_matrices, STATE_NAMES, static_state, zoh
 from .params import check, ModelElements, Soil, Tyre
 from .soil import (contact_length, identify, IdentificationOptions, split_soil_stiffness)
 
@@ -170,7 +170,6 @@ class Plant:
         self._nominal = config.nominal_elements()
         self._fixed = dict(config.overrides)
         self._k_bekker = config.soil.modulus(config.tyre.width_m)
-        self._cache = {}
         self._frozen = None
 
     # -- elements at the current state --------------------------------------------------
@@ -249,28 +248,17 @@ class Plant:
 
     # -- stepping -----------------------------------------------------------------------
     def _transition(self, dt, patch_deflection_m):
+        """ZOH transition (Ad, Bd), refreshed when dt changes or the patch deflection or the
+        pressure has moved by more than ``refresh_tolerance`` (relative) since it was made."""
         cfg = self._config
-        if cfg.kind == 'paper':
-            key = (dt, self.pressure_kpa)
-            cached = self._cache.get(key)
-            if cached is None:
-                if len(self._cache) > 64:
-                    self._cache.clear()
-                cached = discretise(*state_matrices(self.elements()), dt)
-                self._cache[key] = cached
-            return cached
         d, p = patch_deflection_m, self.pressure_kpa
         frozen = self._frozen
         tol = cfg.refresh_tolerance
         if (frozen is None or frozen[0] != dt
                 or abs(d - frozen[1]) > tol * max(abs(frozen[1]), cfg.min_deflection_m)
                 or abs(p - frozen[2]) > tol * frozen[2]):
-            a, b = state_matrices(self.elements(d))
-            aug = np.zeros((8, 8))
-            aug[:6, :6] = a * dt
-            aug[:6, 6:] = b * dt
-            phi = expm(aug)
-            frozen = self._frozen = (dt, d, p, phi[:6, :6], phi[:6, 6:])
+            ad, bd = zoh(*state_matrices(self.elements(d)), dt)
+            frozen = self._frozen = (dt, d, p, ad, bd)
         return frozen[3], frozen[4]
 
     def step(self, dt, load_n, force_n=0.0, pressure_setpoint_kpa=None):
