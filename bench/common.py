@@ -120,19 +120,27 @@ def fmt(value, digits=3):
 
 
 def table(rows, columns, title=None):
-    """Plain-text table of dict rows over ``columns`` (list of (key, header)); returns str."""
+    """Plain-text table of dict rows over ``columns`` (list of (key, header)); returns str.
+
+    Numbers are right-aligned, text (the first column and any column holding strings)
+    left-aligned.
+    """
     heads = [h for _, h in columns]
     cells = [[fmt(r.get(k)) for k, _ in columns] for r in rows]
     widths = [max([len(h)] + [len(c[i]) for c in cells]) for i, h in enumerate(heads)]
+    left = [i == 0 or any(isinstance(r.get(k), str) for r in rows)
+            for i, (k, _) in enumerate(columns)]
     lines = []
     if title:
         lines.append(title)
-    lines.append('  '.join(h.ljust(w) if i == 0 else h.rjust(w)
-                           for i, (h, w) in enumerate(zip(heads, widths))))
+
+    def join(values):
+        return '  '.join(v.ljust(w) if lft else v.rjust(w)
+                         for v, w, lft in zip(values, widths, left)).rstrip()
+
+    lines.append(join(heads))
     lines.append('  '.join('-' * w for w in widths))
-    for c in cells:
-        lines.append('  '.join(v.ljust(w) if i == 0 else v.rjust(w)
-                               for i, (v, w) in enumerate(zip(c, widths))))
+    lines.extend(join(c) for c in cells)
     return '\n'.join(lines)
 
 

@@ -8,6 +8,8 @@
 ``bench/pong``; ``ping`` takes the round trip as its clock now minus the echoed stamp (same
 process clock, so no clock offset). After the window ``ping`` prints one JSON line with the
 round-trip percentiles, messages sent/received, the timer's achieved rate and its own CPU.
+Both processes spin as bench/run_node.py does: ``executor.spin()`` (single, multi) or a
+``spin_once`` loop (events), in a thread of ``ping`` whose main thread keeps the window.
 EXECUTOR is single | multi | events (EventsExecutor driven by spin_once).
 """
 
@@ -15,6 +17,7 @@ import argparse
 import json
 import os
 import sys
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -25,7 +28,7 @@ from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from run_node import EXECUTORS, make_executor  # noqa: E402
+from run_node import EXECUTORS, make_executor, spin  # noqa: E402
 from tyre_soil_ros.interfaces import RELIABLE  # noqa: E402
 
 
@@ -61,6 +64,13 @@ class Ping(Node):
                                       + msg.header.stamp.nanosec))
 
 
+def _spin_quietly(executor, kind):
+    try:
+        spin(executor, kind)
+    except Exception:  # noqa: BLE001 - shutdown while spinning
+        pass
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('role', choices=('ping', 'pong'))
@@ -73,21 +83,21 @@ def main(argv=None):
     node = Pong() if args.role == 'pong' else Ping(args.rate)
     executor = make_executor(args.executor)
     executor.add_node(node)
+    thread = None
     try:
         if args.role == 'pong':
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+            spin(executor, args.executor)
             return 0
-        start = time.monotonic()
-        mark = None
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.01)
-            now = time.monotonic()
-            if mark is None and now - start >= args.warmup:
-                node.recording = True
-                mark = (now, time.process_time())
-            if mark is not None and now - mark[0] >= args.duration:
-                break
+        # Spin as the nodes do (spin() for single/multi, a spin_once loop for events) in a
+        # thread; this thread only keeps the time.
+        thread = threading.Thread(target=_spin_quietly, args=(executor, args.executor),
+                                  daemon=True)
+        thread.start()
+        time.sleep(args.warmup)
+        node.recording = True
+        mark = (time.monotonic(), time.process_time())
+        time.sleep(args.duration)
+        node.recording = False
         wall = time.monotonic() - mark[0]
         cpu = time.process_time() - mark[1]
         rtt = np.asarray(node.rtt_ns, dtype=float) / 1e3
@@ -101,8 +111,14 @@ def main(argv=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        # Shut down first so that the spinning thread returns, then destroy the node.
         rclpy.try_shutdown()
+        if thread is not None:
+            thread.join(2.0)
+        try:
+            node.destroy_node()
+        except Exception:  # noqa: BLE001 - already gone with the context
+            pass
     return 0
 
 
