@@ -241,6 +241,8 @@ class SoilStiffnessEKF:
         self.reinit_reasons = {}
         self._last_z = {}
         self._last_load = None
+        self._steps = 0
+        self._gated_step = {}
         self.last_nis_window_mean = math.nan
         self._config = config
         self._pressure_kpa = config.pressure_kpa
@@ -470,6 +472,7 @@ class SoilStiffnessEKF:
         self._ekf.F = jac
         self._ekf.Q = self._process_noise(dt, bd)
         self._ekf.predict(u)
+        self._steps += 1
         self._check_health()
 
     # -- update --------------------------------------------------------------------------
@@ -514,7 +517,13 @@ class SoilStiffnessEKF:
             self._count('gated')
             self._rejections_in_row[sensor] += 1
             self._record_nis(nis, dim)
-            if self._rejections_in_row[sensor] < gating.max_consecutive_rejections:
+            # Both sensors gated at the same time is not an outlier of one sensor (their
+            # noises are independent) but the model failing: treat it as a model change.
+            both = any(self._gated_step.get(other) == self._steps
+                       for other in SENSORS if other != sensor)
+            self._gated_step[sensor] = self._steps
+            if not both and \
+                    self._rejections_in_row[sensor] < gating.max_consecutive_rejections:
                 return self._result(False, 'gated', y, dim, nis)
             # Not an outlier but a model change (a terrain change): open the covariance
             # and take this measurement.

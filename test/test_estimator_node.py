@@ -1,0 +1,319 @@
+"""Estimator node tests: in-process (private Context, a Peer publishing synthetic sensors on
+simulated time) and process-level (the real ``simulator`` feeding the real ``estimator``).
+
+The synthetic stream is the core plant (paper kind, 1 ms step, load step 0 -> 16 929 N at
+0.5 s) sampled at 200 Hz with the simulator's default noise, published with /clock so the
+node (use_sim_time) runs on the stream's time and nothing depends on wall-clock speed.
+"""
+
+import math
+import os
+
+from builtin_interfaces.msg import Time
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from ros_helpers import NodeProcess, Peer
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from tyre_soil_ros import conversions as conv
+from tyre_soil_ros import interfaces as itf
+from tyre_soil_ros.core.plant import Plant, PlantConfig
+from tyre_soil_ros.core.profiles import load_profiles
+from tyre_soil_ros.estimator_node import EstimatorNode, SCHEMA
+from tyre_soil_ros.ros_params import markdown_table
+
+pytestmark = pytest.mark.ros
+
+NS = 1_000_000_000
+T0_NS = 100 * NS              # stream start (a zero stamp would be rejected)
+F_NOM = 16_929.0
+
+
+class Stream:
+    """A Peer publishing /clock and the sensor topics of a seeded simulated wheel."""
+
+    def __init__(self, peer, soil, seed=0):
+        self.peer = peer
+        node = peer.node
+        self.pub = {name: node.create_publisher(spec[1], spec[0], spec[2]) for name, spec in (
+            ('wheel', itf.WHEEL_SENSOR), ('deflection', itf.DEFLECTION_SENSOR),
+            ('load', itf.LOAD_SENSOR), ('pressure', itf.PRESSURE_SENSOR))}
+        self.clock = node.create_publisher(Clock, '/clock', 10)
+        self.plant = Plant(PlantConfig(soil=soil))
+        self.rng = np.random.default_rng(seed)
+        self.steps = 0
+        self.t_ns = T0_NS
+
+    def set_clock(self, t_ns):
+        self.clock.publish(Clock(clock=conv.ns_to_stamp(t_ns)))
+
+    def sample(self, wheel_override=None):
+        """Advance 5 ms, publish one sample of each sensor; return (stamp ns, truth x)."""
+        for _ in range(5):
+            load = F_NOM if self.steps * 1e-3 >= 0.5 else 0.0
+            self.plant.step(1e-3, load, 0.0)
+            self.steps += 1
+        x = self.plant.x
+        self.t_ns = T0_NS + self.steps * 1_000_000
+        stamp = conv.ns_to_stamp(self.t_ns)
+        self.set_clock(self.t_ns)
+        r = self.rng.normal
+        wheel = conv.make_joint_state(stamp, ['wheel'], [x[0] + r(0, 5e-4)],
+                                      [x[3] + r(0, 0.01)])
+        if wheel_override is not None:
+            wheel = wheel_override(wheel)
+        self.pub['wheel'].publish(wheel)
+        self.pub['deflection'].publish(conv.make_joint_state(
+            stamp, ['tyre_deflection'], [x[0] - x[1] + r(0, 5e-4)], [x[3] - x[4] + r(0, 0.01)]))
+        load = F_NOM if self.steps * 1e-3 >= 0.5 else 0.0
+        self.pub['load'].publish(conv.make_force(stamp, 'wheel', load + r(0, 50.0)))
+        if self.steps % 10 == 0:
+            self.pub['pressure'].publish(conv.make_pressure(stamp, 'wheel',
+                                                            276e3 + r(0, 1e3), 1e6))
+        return self.t_ns, x.copy()
+
+
+@pytest.fixture
+def rig(domain_id):
+    """(estimator node, its executor, peer, stream, collected estimates) on one domain."""
+    made = []
+
+    def factory(soil='dry_sand_lll', **params):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain_id)
+        values = dict(use_sim_time=True)
+        values.update(params)
+        node = EstimatorNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in values.items()])
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        peer = Peer(domain_id)
+        stream = Stream(peer, load_profiles()[soil])
+        got = {name: peer.collect(spec[0], spec[1], spec[2]) for name, spec in (
+            ('sinkage', itf.ESTIMATE_SINKAGE), ('deflection', itf.ESTIMATE_DEFLECTION),
+            ('stiffness', itf.ESTIMATE_STIFFNESS), ('state', itf.ESTIMATE_STATE),
+            ('innovation', itf.ESTIMATE_INNOVATION))}
+        made.append((ctx, node, executor, peer))
+        # Discovery: wait until the node sees the stream's publishers and the peer the node's.
+        assert peer.spin_until(lambda: node.count_publishers(itf.WHEEL_SENSOR[0]) >= 1
+                               and peer.node.count_publishers(itf.ESTIMATE_SINKAGE[0]) >= 1
+                               and (executor.spin_once(timeout_sec=0.0) or True), 10.0)
+        return node, executor, peer, stream, got
+
+    yield factory
+    for ctx, node, executor, peer in made:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        peer.close()
+
+
+def feed(node, executor, peer, stream, n, **kwargs):
+    """Publish n samples, each time spinning the node until it has processed the stamp."""
+    truth = {}
+    for _ in range(n):
+        t_ns, x = stream.sample(**kwargs)
+        truth[t_ns] = x
+        for _ in range(200):
+            executor.spin_once(timeout_sec=0.005)
+            if node.filter_time_ns == t_ns and node._reported.get('deflection') == t_ns:
+                break
+        peer.executor.spin_once(timeout_sec=0.0)
+    peer.spin_for(0.1)
+    return truth
+
+
+def test_tracks_a_synthetic_sensor_stream(rig):
+    """After 2.5 s: sinkage within 1 mm, K within 3 %, valid, stamped with the sample."""
+    node, executor, peer, stream, got = rig()
+    truth = feed(node, executor, peer, stream, 500)
+    assert node.received['wheel'] >= 490          # best effort, in-process: almost no loss
+    last = got['sinkage'][-1]
+    t_ns = conv.stamp_to_ns(last.header.stamp)
+    assert t_ns in truth                          # the stamp of the measurement it is based on
+    x = truth[t_ns]
+    value, sigma, valid = conv.read_scalar(last)
+    assert valid and abs(value - x[1]) < 1e-3 and 0.0 < sigma < 1e-3
+    k_true = stream.plant.soil_stiffness()
+    k, k_sigma, k_valid = conv.read_scalar(got['stiffness'][-1])
+    assert k_valid and abs(k / k_true - 1.0) < 0.03 and k_sigma < 0.03 * k
+    d, _, _ = conv.read_scalar(got['deflection'][-1])
+    assert abs(d - (x[0] - x[1])) < 1e-3
+    state = got['state'][-1]
+    assert list(state.name) == list(itf.MASS_NAMES)
+    assert abs(state.position[1] - x[1]) < 1e-3
+    innov = got['innovation'][-1]
+    assert list(innov.name) == ['wheel', 'tyre_deflection']
+    assert all(math.isfinite(v) for v in list(innov.position) + list(innov.effort))
+    # Every published estimate is finite and stamped with a measurement stamp.
+    for msg in got['sinkage'] + got['stiffness']:
+        assert math.isfinite(msg.vector.x) and math.isfinite(msg.vector.y)
+        assert conv.stamp_to_ns(msg.header.stamp) in truth
+    status = node.diagnostic_status()
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['valid'] == 'True' and float(values['callback_us_mean']) > 0.0
+
+
+def test_bad_messages_are_rejected_counted_and_never_reach_an_output(rig):
+    node, executor, peer, stream, got = rig()
+    feed(node, executor, peer, stream, 200)
+    bad = []
+
+    def nan(msg):
+        msg.position = [math.nan]
+        bad.append('non_finite')
+        return msg
+
+    def names(msg):
+        msg.name = ['soil']
+        bad.append('wrong_names')
+        return msg
+
+    def zero(msg):
+        msg.header.stamp = Time()
+        bad.append('zero_stamp')
+        return msg
+
+    def old(msg):
+        msg.header.stamp = conv.ns_to_stamp(stream.t_ns - 5 * NS)
+        bad.append('stale_stamp')
+        return msg
+
+    def length(msg):
+        msg.position = [0.1, 0.2]
+        bad.append('wrong_length')
+        return msg
+
+    for override in (nan, names, zero, old, length, nan):
+        feed(node, executor, peer, stream, 1, wheel_override=override)
+        feed(node, executor, peer, stream, 3)
+    for reason in set(bad):
+        assert node.rejections['wheel'][reason] == bad.count(reason), reason
+    for msg in got['sinkage'] + got['deflection'] + got['stiffness']:
+        assert all(math.isfinite(v) for v in (msg.vector.x, msg.vector.y, msg.vector.z))
+    values = {kv.key: kv.value for kv in node.diagnostic_status().values}
+    assert values['wheel_rejected_non_finite'] == '2'
+
+
+def test_silent_sensors_predict_only_then_invalid(rig):
+    node, executor, peer, stream, got = rig()
+    feed(node, executor, peer, stream, 400)
+    last_sample = stream.t_ns
+    n_before = len(got['sinkage'])
+    # Only the clock moves on: 0.3 s of silence -> predict-only, still valid ...
+    for k in range(1, 16):
+        stream.set_clock(last_sample + k * 20_000_000)
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.005)
+    peer.spin_for(0.2)
+    later = got['sinkage'][n_before:]
+    assert later and node.predict_only_steps >= 1
+    assert all(conv.stamp_to_ns(m.header.stamp) > last_sample for m in later)
+    assert later[-1].vector.z == 1.0
+    # ... and the model's prediction (the sub-soil mode still rings) follows the truth
+    # within three of its growing standard deviations.
+    t_pred = conv.stamp_to_ns(later[-1].header.stamp)
+    while stream.t_ns < t_pred:
+        for _ in range(1):
+            stream.plant.step(1e-3, F_NOM, 0.0)
+            stream.steps += 1
+        stream.t_ns = T0_NS + stream.steps * 1_000_000
+    value, sigma = later[-1].vector.x, later[-1].vector.y
+    assert sigma > got['sinkage'][n_before - 1].vector.y
+    assert abs(value - stream.plant.x[1]) < 3 * sigma
+    # 0.7 s of silence: flagged invalid.
+    for k in range(16, 36):
+        stream.set_clock(last_sample + k * 20_000_000)
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.005)
+    peer.spin_for(0.2)
+    assert got['sinkage'][-1].vector.z == 0.0
+    assert not node.estimate_valid()
+    assert 'silent' in node.diagnostic_status().message
+
+
+def test_reset_service_and_runtime_parameters(rig):
+    node, executor, peer, stream, got = rig()
+    feed(node, executor, peer, stream, 100)
+    # Rejected parameters keep the old values and say why.
+    for name, value, words in (('gate_chi2', 0.5, 'gate_chi2'),
+                               ('accel_noise', math.nan, 'accel_noise'),
+                               ('sensor_timeout_s', 0.6, 'invalid_after_s'),
+                               ('nominal_profile', 'no_such_soil', 'no_such_soil'),
+                               ('tyre', 'hmmwv', 'read-only')):
+        old = node.params[name]
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and words in result.reason, (name, result.reason)
+        assert node.params[name] == old
+    # Accepted ones are applied to the filter.
+    assert node.set_parameters([Parameter('accel_noise', value=1.5),
+                                Parameter('gate_chi2', value=40.0)])[0].successful
+    assert node.filter.config.noise.accel_noise == 1.5
+    assert node.filter.config.gating.gate_chi2 == 40.0
+    # The reset service re-initialises on the next measurements.
+    client = peer.node.create_client(Trigger, '/estimator/reset')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    for _ in range(400):
+        executor.spin_once(timeout_sec=0.005)
+        peer.executor.spin_once(timeout_sec=0.0)
+        if future.done():
+            break
+    assert future.done() and future.result().success
+    assert node.filter_time_ns is None and node.resets == 1
+    feed(node, executor, peer, stream, 20)
+    assert node.filter_time_ns == stream.t_ns
+    assert node.filter.reinit_reasons.get('service') == 1
+
+
+def test_doc_parameter_table_lists_every_parameter():
+    doc = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'doc', 'estimator.md')
+    with open(doc, encoding='utf-8') as stream:
+        text = stream.read()
+    assert markdown_table(SCHEMA) in text
+
+
+def _simulator_available():
+    try:
+        import tyre_soil_ros.simulator_node  # noqa: F401
+    except Exception:  # noqa: BLE001 - not written yet or broken: skip with the reason
+        return False
+    return True
+
+
+@pytest.mark.skipif(not _simulator_available(), reason='simulator node not importable')
+def test_process_estimator_fed_by_the_real_simulator_tracks_ground_truth(domain_id, tmp_path):
+    """Real processes: the estimator's sinkage and stiffness track the simulator's truth."""
+    sim_log, est_log = tmp_path / 'simulator.log', tmp_path / 'estimator.log'
+    with NodeProcess('simulator', ['--ros-args', '-p', 'soil_profile:=paper_loose_sand'],
+                     domain_id=domain_id, log_path=str(sim_log)), \
+            NodeProcess('estimator', [], domain_id=domain_id, log_path=str(est_log)) as est, \
+            Peer(domain_id) as peer:
+        truth_zs = peer.collect(itf.TRUTH_SINKAGE[0], itf.TRUTH_SINKAGE[1],
+                                itf.TRUTH_SINKAGE[2])
+        truth_k = peer.collect(itf.TRUTH_STIFFNESS[0], itf.TRUTH_STIFFNESS[1],
+                               itf.TRUTH_STIFFNESS[2])
+        est_zs = peer.collect(itf.ESTIMATE_SINKAGE[0], itf.ESTIMATE_SINKAGE[1],
+                              itf.ESTIMATE_SINKAGE[2])
+        est_k = peer.collect(itf.ESTIMATE_STIFFNESS[0], itf.ESTIMATE_STIFFNESS[1],
+                             itf.ESTIMATE_STIFFNESS[2])
+        assert peer.spin_until(lambda: len(est_zs) >= 600, 25.0), \
+            (len(est_zs), est_log.read_text()[-2000:] if est_log.exists() else '')
+        peer.spin_for(0.3)
+        assert est.alive()
+    truth = {conv.stamp_to_ns(m.header.stamp): m.vector.x for m in truth_zs}
+    k_truth = {conv.stamp_to_ns(m.header.stamp): m.vector.x for m in truth_k}
+    pairs = [(conv.stamp_to_ns(m.header.stamp), m.vector.x, truth[conv.stamp_to_ns(
+        m.header.stamp)]) for m in est_zs if conv.stamp_to_ns(m.header.stamp) in truth]
+    assert len(pairs) >= 100                       # stamped with the measurement stamps
+    late = pairs[len(pairs) // 2:]
+    err = np.array([e - t for _, e, t in late])
+    assert np.sqrt(np.mean(err ** 2)) < 0.5e-3     # raw sensor-derived error is 0.71 mm
+    k_pairs = [(m.vector.x, k_truth[conv.stamp_to_ns(m.header.stamp)]) for m in est_k
+               if conv.stamp_to_ns(m.header.stamp) in k_truth]
+    k_est, k_true = k_pairs[-1]
+    assert abs(k_est / k_true - 1.0) < 0.05
