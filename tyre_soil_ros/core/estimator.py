@@ -166,6 +166,7 @@ class EstimatorConfig:
     stiffness_max_n_per_m: float = 1e10
     refresh_tolerance: float = 1e-2
     mass_scale_limit: float = 5.0
+    mass_learning_sigma: float = 0.05
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)
@@ -188,6 +189,7 @@ class EstimatorConfig:
         check('EstimatorConfig', 'refresh_tolerance', self.refresh_tolerance, 0.0, 0.1,
               low_open=True)
         check('EstimatorConfig', 'mass_scale_limit', self.mass_scale_limit, 1.0, 100.0)
+        check('EstimatorConfig', 'mass_learning_sigma', self.mass_learning_sigma, 0.0, 10.0)
         if self.stiffness_min_n_per_m >= self.stiffness_max_n_per_m:
             raise ParameterError(
                 f'EstimatorConfig.stiffness_min_n_per_m = {self.stiffness_min_n_per_m:g} must '
@@ -533,6 +535,16 @@ class SoilStiffnessEKF:
             self.inflate()
             forced = True
         self._rejections_in_row[sensor] = 0
+        p = self._ekf.P
+        if p[6, 6] > self._config.mass_learning_sigma ** 2:
+            # While K is still uncertain, mu is a "consider" parameter (Schmidt): its
+            # uncertainty widens the prediction through the Jacobian but the update does not
+            # move it (zero cross-covariance, hence zero gain). Otherwise a stiffness error
+            # early in a transient is explained as a mass error (a slower response) and mu
+            # runs away.
+            p[7, :7] = 0.0
+            p[:7, 7] = 0.0
+            self._count('mass_considered')
         self._ekf.update(z, lambda _x: h, lambda s_: h @ s_, R=r)
         self._last_z[sensor] = z
         if not forced:
