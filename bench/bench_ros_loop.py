@@ -18,6 +18,8 @@ warm-up, over a window of ``--window`` seconds:
   (p50/p99); split into sensor age (wheel arrival - stamp; includes the simulator's back-dating
   of samples within a batched tick) and estimator + controller (command arrival - wheel
   arrival);
+* estimates: rate and valid fraction of ``estimate/sinkage`` (validity flag in vector.z) and
+  the estimator's own latency (estimate arrival - wheel arrival, same stamp);
 * CPU per node: Delta (utime + stime) of /proc/<pid>/stat over the window / window, in cores;
   resident memory: VmRSS (and peak VmHWM) from /proc/<pid>/status at the end.
 
@@ -109,11 +111,13 @@ class LoopPeer:
         self.node = rclpy.create_node('bench_loop_peer', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.wheel, self.command, self.diag = [], [], []
+        self.wheel, self.command, self.diag, self.estimate = [], [], [], []
         topic, msg_type, qos = itf.WHEEL_SENSOR
         self.node.create_subscription(msg_type, topic, self._on_wheel, qos)
         topic, msg_type, qos = itf.PRESSURE_COMMAND
         self.node.create_subscription(msg_type, topic, self._on_command, qos)
+        topic, msg_type, qos = itf.ESTIMATE_SINKAGE
+        self.node.create_subscription(msg_type, topic, self._on_estimate, qos)
         topic, msg_type, qos = itf.DIAGNOSTICS
         self.node.create_subscription(msg_type, topic, self._on_diag, qos)
 
@@ -122,6 +126,10 @@ class LoopPeer:
 
     def _on_command(self, msg):
         self.command.append((time.time_ns(), stamp_ns(msg.header.stamp)))
+
+    def _on_estimate(self, msg):
+        self.estimate.append((time.time_ns(), stamp_ns(msg.header.stamp),
+                              int(msg.vector.z > 0.5)))
 
     def _on_diag(self, msg):
         for status in msg.status:
@@ -134,6 +142,7 @@ class LoopPeer:
         self.wheel.clear()
         self.command.clear()
         self.diag.clear()
+        self.estimate.clear()
 
     def spin_for(self, seconds, until=None):
         deadline = time.monotonic() + seconds
@@ -194,13 +203,14 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         memory = {n: proc_memory_mb(pid) for n, pid in pids.items()}
         dead = loop.failed()
     finally:
-        peer_data = (list(peer.wheel), list(peer.command), list(peer.diag))
+        peer_data = (list(peer.wheel), list(peer.command), list(peer.diag),
+                     list(peer.estimate))
         peer.close()
         loop.stop()
     if dead:
         row['error'] = f'exited during the window: {dead}'
-    wheel, command, diag = (np.asarray(d, dtype=np.int64).reshape(-1, w)
-                            for d, w in zip(peer_data, (2, 2, 3)))
+    wheel, command, diag, estimate = (np.asarray(d, dtype=np.int64).reshape(-1, w)
+                                      for d, w in zip(peer_data, (2, 2, 3, 3)))
     for name in pids:
         row[f'cpu_{name}'] = (cpu1[name] - cpu0[name]) / wall
         row[f'rss_{name}_mb'], row[f'hwm_{name}_mb'] = memory[name]
@@ -220,6 +230,13 @@ def measure_loop(label, executor, extra, domain_id, window_s):
             wheel[:, 0] - wheel[:, 1], 1e-6)
     arrival = {int(s): int(r) for r, s in wheel}
     matched = [(int(r), int(s), arrival[int(s)]) for r, s in command if int(s) in arrival]
+    row['estimate_rate_hz'] = len(estimate) / wall
+    row['estimate_valid_fraction'] = float(estimate[:, 2].mean()) if len(estimate) else None
+    est = [(int(r), arrival[int(s)]) for r, s, _ in estimate if int(s) in arrival]
+    row['estimated_fraction'] = len(est) / max(len(wheel), 1)
+    if est:
+        e = np.asarray(est, dtype=np.int64)
+        row['est_p50_ms'], row['est_p99_ms'] = percentiles(e[:, 0] - e[:, 1], 1e-6)
     row['commands'] = len(command)
     row['answered_fraction'] = len(matched) / max(len(wheel), 1)
     if matched:
@@ -282,8 +299,10 @@ def measure_pingpong(executor, domain_id, window_s, rate_hz=1000.0):
 LOOP_COLUMNS = [('figure', 'configuration'), ('step_rate_hz', 'steps/s'),
                 ('overruns', 'overruns'), ('period_p50_ms', 'period p50 ms'),
                 ('period_p99_ms', 'p99 ms'), ('e2e_p50_ms', 'e2e p50 ms'),
-                ('e2e_p99_ms', 'e2e p99 ms'), ('loop_p99_ms', 'est+ctl p99 ms'),
-                ('answered_fraction', 'answered'), ('cpu_simulator', 'CPU sim'),
+                ('e2e_p99_ms', 'e2e p99 ms'), ('est_p99_ms', 'est p99 ms'),
+                ('loop_p99_ms', 'est+ctl p99 ms'), ('estimated_fraction', 'estimated'),
+                ('estimate_valid_fraction', 'valid'), ('answered_fraction', 'answered'),
+                ('cpu_simulator', 'CPU sim'),
                 ('cpu_estimator', 'CPU est'), ('cpu_controller', 'CPU ctl'),
                 ('cpu_nodes', 'CPU total'), ('rss_max_mb', 'max RSS MB'),
                 ('cpu_peer', 'CPU peer')]

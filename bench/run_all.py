@@ -66,6 +66,10 @@ def model_rows(data):
         detail = None
         if 'fraction_of_limit' in r and r.get('fraction_of_limit') is not None:
             detail = f'{100 * r["fraction_of_limit"]:.0f} % of the kernel alone'
+            if r.get('rejected'):
+                grid = r['grid']
+                detail += (f'; grid {grid["soils"]} soils x {grid["pressures"]} pressures x '
+                           f'{grid["loads"]} loads, {r["rejected"]} rejected by identify()')
         if 'us_per_step' in r:
             detail = f'{r["us_per_step"]:.1f} us/step'
         if 'expm_s' in r:
@@ -140,10 +144,14 @@ def ros_rows(data):
                      'unit': 'ms', 'target': '< 3',
                      'met': r.get('e2e_p99_ms') is not None and r['e2e_p99_ms'] < 3.0,
                      'detail': f'p50 {r.get("e2e_p50_ms", math.nan):.2f} ms; sensor age p50 '
-                               f'{r.get("sensor_age_p50_ms", math.nan):.2f} ms; est+ctl p99 '
-                               f'{r.get("loop_p99_ms", math.nan):.2f} ms; answered '
-                               f'{100 * r.get("answered_fraction", 0):.0f} % of '
-                               f'{r.get("wheel_rate_hz", 0):.0f} Hz'})
+                               f'{r.get("sensor_age_p50_ms", math.nan):.2f} ms; est p99 '
+                               f'{r.get("est_p99_ms", math.nan):.2f}, est+ctl p99 '
+                               f'{r.get("loop_p99_ms", math.nan):.2f} ms; of '
+                               f'{r.get("wheel_rate_hz", 0):.0f} Hz measurements '
+                               f'{100 * (r.get("estimated_fraction") or 0):.0f} % estimated '
+                               f'({100 * (r.get("estimate_valid_fraction") or 0):.0f} % '
+                               f'valid), {100 * r.get("answered_fraction", 0):.0f} % '
+                               'answered'})
         rows.append({'figure': f'{name}: CPU, three nodes', 'value': r['cpu_nodes'],
                      'unit': 'cores', 'target': '< 1', 'met': r['cpu_nodes'] < 1.0,
                      'detail': f'sim {r["cpu_simulator"]:.2f}, est {r["cpu_estimator"]:.2f}, '
