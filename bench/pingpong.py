@@ -48,20 +48,21 @@ class Ping(Node):
                               velocity=[0.0] * 3, effort=[0.0] * 3)
         self.rtt_ns = []
         self.sent = 0
-        self.recording = False
+        self.window_ns = (0, 0)     # pings stamped in [start, end) are counted
         self.create_timer(1.0 / rate_hz, self.on_timer)
 
     def on_timer(self):
-        self.msg.header.stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        self.msg.header.stamp = now.to_msg()
         self.pub.publish(self.msg)
-        if self.recording:
+        if self.window_ns[0] <= now.nanoseconds < self.window_ns[1]:
             self.sent += 1
 
     def on_pong(self, msg):
-        if self.recording:
-            now = self.get_clock().now().nanoseconds
-            self.rtt_ns.append(now - (msg.header.stamp.sec * 1_000_000_000
-                                      + msg.header.stamp.nanosec))
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        # Only echoes of pings sent inside the window count (sent counts the same pings).
+        if self.window_ns[0] <= stamp < self.window_ns[1]:
+            self.rtt_ns.append(self.get_clock().now().nanoseconds - stamp)
 
 
 def _spin_quietly(executor, kind):
@@ -94,12 +95,13 @@ def main(argv=None):
                                   daemon=True)
         thread.start()
         time.sleep(args.warmup)
-        node.recording = True
+        start = node.get_clock().now().nanoseconds
+        node.window_ns = (start, start + int(args.duration * 1e9))
         mark = (time.monotonic(), time.process_time())
         time.sleep(args.duration)
-        node.recording = False
         wall = time.monotonic() - mark[0]
         cpu = time.process_time() - mark[1]
+        time.sleep(0.1)     # let the last echoes of the window arrive
         rtt = np.asarray(node.rtt_ns, dtype=float) / 1e3
         out = {'executor': args.executor, 'rate_hz': args.rate, 'window_s': wall,
                'sent': node.sent, 'received': int(rtt.size),
