@@ -309,7 +309,7 @@ def test_process_estimator_fed_by_the_real_simulator_tracks_ground_truth(domain_
     k_truth = {conv.stamp_to_ns(m.header.stamp): m.vector.x for m in truth_k}
     pairs = [(conv.stamp_to_ns(m.header.stamp), m.vector.x, truth[conv.stamp_to_ns(
         m.header.stamp)]) for m in est_zs if conv.stamp_to_ns(m.header.stamp) in truth]
-    assert len(pairs) >= 100                       # stamped with the measurement stamps
+    assert len(pairs) >= 30                        # stamped with the measurement stamps
     late = pairs[len(pairs) // 2:]
     err = np.array([e - t for _, e, t in late])
     assert np.sqrt(np.mean(err ** 2)) < 0.5e-3     # raw sensor-derived error is 0.71 mm

@@ -237,7 +237,7 @@ class EstimatorNode(Node):
         if any(k in changed for k in GATING_KEYS):
             self.filter.set_gating(build_gating(v))
         if any(k in changed for k in PRIOR_KEYS):
-            self.filter._config = build_config(v, self._library)
+            self.filter.set_config(build_config(v, self._library))
 
     # -- time -----------------------------------------------------------------------------
     def now_ns(self):

@@ -118,6 +118,7 @@ class Gating:
     adaptive_onset: float = 2.0
     adaptive_power: float = 2.0
     adaptive_max: float = 1e4
+    model_change_q_scale: float = 100.0
 
     def __post_init__(self):
         check('Gating', 'gate_chi2', self.gate_chi2, 1.0, 1e6)
@@ -265,6 +266,11 @@ class SoilStiffnessEKF:
         """Change gating and divergence settings (clears the NIS window)."""
         self._config = self._config.with_(gating=gating)
         self._nis_window_values = []
+
+    def set_config(self, config: EstimatorConfig):
+        """Replace the configuration; priors take effect now, the initial state at reset()."""
+        self._config = config
+        self._set_priors()
 
     def set_tyre_pressure(self, pressure_kpa):
         """Take Kt, Ct (and the patch-dependent Ms, Mss, Cs) at a measured tyre pressure."""
@@ -518,13 +524,17 @@ class SoilStiffnessEKF:
         if not nis <= gating.threshold(dim):
             self._count('gated')
             self._rejections_in_row[sensor] += 1
+            # A second gated update while the recent innovations were already far too large
+            # (covariance matching at its strongest) is a model change, not another outlier.
+            alarmed = self._rejections_in_row[sensor] >= 2 and \
+                self.q_scale >= gating.model_change_q_scale
             self._record_nis(nis, dim)
             # Both sensors gated at the same time is not an outlier of one sensor (their
             # noises are independent) but the model failing: treat it as a model change.
             both = any(self._gated_step.get(other) == self._steps
                        for other in SENSORS if other != sensor)
             self._gated_step[sensor] = self._steps
-            if not both and \
+            if not (both or alarmed) and \
                     self._rejections_in_row[sensor] < gating.max_consecutive_rejections:
                 return self._result(False, 'gated', y, dim, nis)
             # Not an outlier but a model change (a terrain change): open the covariance
