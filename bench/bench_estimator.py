@@ -44,7 +44,7 @@ from tyre_soil_ros.core.soil import identify  # noqa: E402
 #: Simulator defaults (config/simulator.yaml, core/sensors.py).
 PLANT_DT_S = 1e-3
 SENSOR_RATE_HZ = 200.0
-NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0}
+NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0, 'pressure_kpa': 1.0}
 LOAD_N = 16_929.0
 LOAD_START_S = 0.5
 #: Static sinkage below this leaves K unidentifiable (about 3 raw sinkage sigmas).
@@ -53,10 +53,15 @@ NOMINAL_PROFILE = 'paper_loose_sand'
 
 
 def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_RATE_HZ,
-        nominal=NOMINAL_PROFILE):
-    """Run plant + sensors + filter; return a dict of figures and per-sample series."""
+        nominal=NOMINAL_PROFILE, kind='paper', setpoint_kpa=None):
+    """Run plant + sensors + filter; return a dict of figures and per-sample series.
+
+    ``setpoint_kpa`` (pressure plant): function of time giving the CTIS setpoint; the filter
+    then gets the measured pressure, low-passed as the node does (0.5 s, 1 kPa noise).
+    """
     rng = np.random.default_rng(seed)
-    plant = Plant(PlantConfig(soil=library[soils[0]], kind='paper'))
+    plant = Plant(PlantConfig(soil=library[soils[0]], kind=kind))
+    pressure_f = None
     est = SoilStiffnessEKF(EstimatorConfig(soil=library[nominal]))
     every = int(round(1.0 / (rate_hz * PLANT_DT_S)))
     dt_f = every * PLANT_DT_S
@@ -74,7 +79,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
                 and plant.config.soil.name != soils[1]:
             plant.set_config(plant.config.with_(soil=library[soils[1]]))
         load = LOAD_N if t >= LOAD_START_S - 1e-12 else 0.0
-        x = plant.step(PLANT_DT_S, load, 0.0)
+        x = plant.step(PLANT_DT_S, load, 0.0, None if setpoint_kpa is None else setpoint_kpa(t))
         if (i + 1) % every:
             continue
         t_next = (i + 1) * PLANT_DT_S
@@ -85,6 +90,12 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         # The load cell reads the load held over the next step (as the simulator publishes).
         load_meas = (LOAD_N if t_next >= LOAD_START_S - 1e-12 else 0.0) \
             + rng.normal(0.0, NOISE['load_n'])
+        if setpoint_kpa is not None:
+            p_meas = plant.pressure_kpa + rng.normal(0.0, NOISE['pressure_kpa'])
+            pressure_f = p_meas if pressure_f is None else pressure_f + (
+                1.0 - math.exp(-dt_f / 0.5)) * (p_meas - pressure_f)
+            if abs(pressure_f - est._pressure_kpa) > 0.5:
+                est.set_tyre_pressure(pressure_f)
         start = time.perf_counter()
         if not initialised:
             est.reset(wheel, defl, load_meas)
@@ -105,6 +116,8 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         inside.append(lo <= v <= hi)
     t_s, err, raw, k_rel = map(np.asarray, (t_s, err, raw, k_rel))
     ref = LOAD_START_S if change_time_s is None else change_time_s
+    if setpoint_kpa is not None and change_time_s is not None:
+        ref = change_time_s
     after = t_s >= ref
     out_of_band = np.nonzero(after & (np.abs(k_rel) > 0.05))[0]
     if not identifiable:
@@ -118,6 +131,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
     last = t_s >= t_s[-1] - 1.0
     return {
         'soils': list(soils), 'duration_s': duration_s, 'change_time_s': change_time_s,
+        'plant': kind, 'deflation': setpoint_kpa is not None,
         'sensor_rate_hz': rate_hz, 'identifiable': identifiable,
         'sinkage_rmse_m': float(np.sqrt(np.mean(err ** 2))),
         'raw_sinkage_rmse_m': float(np.sqrt(np.mean(raw ** 2))),
@@ -153,6 +167,11 @@ def main(argv=None):
                     5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0,
                     seed=98, rate_hz=1000.0)
     rows.append(('terrain change 1 kHz', change_1k))
+    # Pressure plant: the CTIS deflates 276 -> 150 kPa from 3 s (10 kPa/s), so K_soil follows
+    # the growing contact patch (a slow change the random walk tracks, no model change).
+    deflate = run(library, ('paper_loose_sand',), 10.0 if args.quick else 20.0, seed=97,
+                  kind='pressure', setpoint_kpa=lambda t: 276.0 if t < 3.0 else 150.0)
+    rows.append(('pressure plant, deflation', deflate))
 
     print(f'Estimator benchmark: nominal profile {NOMINAL_PROFILE}, sensors '
           f'{SENSOR_RATE_HZ:g} Hz, noise {NOISE}')
@@ -163,7 +182,9 @@ def main(argv=None):
     all_us = []
     for kind, r in rows:
         label = ' -> '.join(r['soils'])
-        if kind != 'library':
+        if r['deflation']:
+            label += ', pressure plant, 276 -> 150 kPa'
+        elif kind != 'library':
             label += f' @ {r["change_time_s"]:g} s ({r["sensor_rate_hz"]:g} Hz)'
         kerr = 'n/i' if r['stiffness_error'] is None else f'{100 * r["stiffness_error"]:+.2f}'
         t5 = r['time_to_5pct_s']
@@ -182,7 +203,7 @@ def main(argv=None):
           f'steps (this machine: {os.cpu_count()} CPUs, shared)')
 
     # Targets.
-    changes = [r for k, r in rows if k != 'library']
+    changes = [r for k, r in rows if k.startswith('terrain change')]
     ident = [r for _, r in rows if r['identifiable']]
     t_ok = all(r['time_to_5pct_s'] is not None and r['time_to_5pct_s'] <= 2.0
                for r in changes)

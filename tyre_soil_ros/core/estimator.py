@@ -167,7 +167,7 @@ class EstimatorConfig:
     stiffness_max_n_per_m: float = 1e10
     refresh_tolerance: float = 1e-2
     mass_scale_limit: float = 5.0
-    mass_learning_sigma: float = 0.05
+    mass_learning_sigma: float = 0.01
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)
@@ -559,7 +559,10 @@ class SoilStiffnessEKF:
         self._last_z[sensor] = z
         if not forced:
             self._record_nis(nis, dim)
-        self._check_health()
+        # Joseph form keeps P positive semi-definite; symmetrise the rounding here and leave
+        # the full health check (finite, Cholesky, range) to the next predict.
+        ekf = self._ekf
+        ekf.P = 0.5 * (ekf.P + ekf.P.T)
         self._count('updates')
         if forced:
             return self._result(True, 'model_change', y, dim, nis)
