@@ -1,0 +1,49 @@
+"""Regenerate the parameter tables in README.md from the nodes' schemas.
+
+    python doc/update_readme.py        # rewrites the blocks between <!-- params:NODE --> markers
+
+test/test_docs.py fails when README.md is out of date with the schemas.
+"""
+
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+README = os.path.join(HERE, '..', 'README.md')
+NODES = ('simulator', 'estimator', 'controller')
+
+
+def tables():
+    """{node: markdown table} of the current schemas."""
+    sys.path.insert(0, os.path.join(HERE, '..'))
+    from tyre_soil_ros import controller_node, estimator_node, simulator_node
+    from tyre_soil_ros.ros_params import markdown_table
+    modules = {'simulator': simulator_node, 'estimator': estimator_node,
+               'controller': controller_node}
+    return {name: markdown_table(modules[name].SCHEMA) for name in NODES}
+
+
+def render(text, generated):
+    """Replace what stands between each ``<!-- params:NODE -->`` and the next
+    ``<!-- /params -->`` with the node's table."""
+    for name, table in generated.items():
+        start_marker, end_marker = f'<!-- params:{name} -->\n', '<!-- /params -->'
+        if text.count(start_marker) != 1:
+            raise SystemExit(f'README.md: marker {start_marker.strip()} not found once')
+        head, rest = text.split(start_marker)
+        _, tail = rest.split(end_marker, 1)
+        text = head + start_marker + table + '\n' + end_marker + tail
+    return text
+
+
+def main():
+    with open(README, encoding='utf-8') as stream:
+        text = stream.read()
+    new = render(text, tables())
+    with open(README, 'w', encoding='utf-8') as stream:
+        stream.write(new)
+    print('README.md parameter tables', 'updated' if new != text else 'already up to date')
+
+
+if __name__ == '__main__':
+    main()
