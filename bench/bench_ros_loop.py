@@ -24,11 +24,12 @@ warm-up, over a window of ``--window`` seconds:
   resident memory: VmRSS (and peak VmHWM) from /proc/<pid>/status at the end.
 
 Configurations: the bringup default (pressure plant, pressure actuation, paper_dense_sand,
-5 ms timer, 200 Hz sensors) and the 1 kHz loop (1 ms timer, wheel/deflection/load at
-1 kHz) with the nodes' own main() (SingleThreadedExecutor), then the 1 kHz loop with every
-node spun by MultiThreadedExecutor and by EventsExecutor (spin_once) through
-``bench/run_node.py``, and a two-process ping-pong (``bench/pingpong.py``) at 1 kHz per
-executor. The peer's own CPU is reported: on two cores it competes with the nodes.
+5 ms timer, 200 Hz sensors), a 500 Hz loop (2 ms timer) and the 1 kHz loop (1 ms timer,
+wheel/deflection/load at 1 kHz) with the nodes' own main() (SingleThreadedExecutor), then
+the 1 kHz loop with every node spun by MultiThreadedExecutor and by EventsExecutor
+(spin_once) through ``bench/run_node.py``, and a two-process ping-pong
+(``bench/pingpong.py``) at 1 kHz per executor. The peer's own CPU is reported: on two
+cores it competes with the nodes.
 """
 
 import argparse
@@ -59,6 +60,9 @@ LOG_DIR = os.path.join(REPO, 'build', 'bench_logs')
 #: The 1 kHz loop: simulator timer and measurement streams at 1 ms.
 KHZ = {'update_period_s': 0.001, 'wheel_rate_hz': 1000.0, 'deflection_rate_hz': 1000.0,
        'load_rate_hz': 1000.0}
+#: In between: 2 ms timer, measurement streams at 500 Hz.
+HZ500 = {'update_period_s': 0.002, 'wheel_rate_hz': 500.0, 'deflection_rate_hz': 500.0,
+         'load_rate_hz': 500.0}
 
 
 def node_env(domain_id):
@@ -238,6 +242,8 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         e = np.asarray(est, dtype=np.int64)
         row['est_p50_ms'], row['est_p99_ms'] = percentiles(e[:, 0] - e[:, 1], 1e-6)
     row['commands'] = len(command)
+    # Commands stamped otherwise: the controller's safe state / watchdog (stamped "now").
+    row['unmatched_command_rate_hz'] = (len(command) - len(matched)) / wall
     row['answered_fraction'] = len(matched) / max(len(wheel), 1)
     if matched:
         m = np.asarray(matched, dtype=np.int64)
@@ -319,11 +325,12 @@ def main(argv=None):
     args = parser.parse_args(argv)
     window = args.window or (4.0 if args.quick else 12.0)
     runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', {}),
+            ('500 Hz loop (2 ms timer), main()', 'main', HZ500),
             ('1 kHz loop, main() = SingleThreaded', 'main', KHZ),
             ('1 kHz loop, MultiThreaded', 'multi', KHZ),
             ('1 kHz loop, Events (spin_once)', 'events', KHZ)]
     if args.quick:
-        runs = runs[:2]
+        runs = [runs[0], runs[2]]
     info = machine_info()
     rows = []
     for i, (label, executor, extra) in enumerate(runs):

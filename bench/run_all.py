@@ -140,11 +140,16 @@ def ros_rows(data):
                                f'{r.get("period_p50_ms", math.nan):.2f} / p99 '
                                f'{r.get("period_p99_ms", math.nan):.2f} ms (stamps '
                                f'{r.get("stamp_period_ms", math.nan):g} ms)'})
+        few = r.get('answered_fraction', 0) < 0.05
+        warn = ('TOO FEW ANSWERED COMMANDS (controller in its safe state: '
+                f'{r.get("unmatched_command_rate_hz", 0):.0f} Hz of commands answering no '
+                'measurement); ') if few else ''
         rows.append({'figure': f'{name}: end-to-end p99', 'value': _num(r.get('e2e_p99_ms')),
                      'unit': 'ms', 'target': '< 3',
-                     'met': r.get('e2e_p99_ms') is not None and r['e2e_p99_ms'] < 3.0,
-                     'detail': f'p50 {r.get("e2e_p50_ms", math.nan):.2f} ms; sensor age p50 '
-                               f'{r.get("sensor_age_p50_ms", math.nan):.2f} ms; est p99 '
+                     'met': None if few else (r.get('e2e_p99_ms') is not None
+                                              and r['e2e_p99_ms'] < 3.0),
+                     'detail': warn + f'p50 {r.get("e2e_p50_ms", math.nan):.2f} ms; sensor age '
+                               f'p50 {r.get("sensor_age_p50_ms", math.nan):.2f} ms; est p99 '
                                f'{r.get("est_p99_ms", math.nan):.2f}, est+ctl p99 '
                                f'{r.get("loop_p99_ms", math.nan):.2f} ms; of '
                                f'{r.get("wheel_rate_hz", 0):.0f} Hz measurements '
@@ -152,6 +157,12 @@ def ros_rows(data):
                                f'({100 * (r.get("estimate_valid_fraction") or 0):.0f} % '
                                f'valid), {100 * r.get("answered_fraction", 0):.0f} % '
                                'answered'})
+        rows.append({'figure': f'{name}: estimates delivered',
+                     'value': r.get('estimate_rate_hz'), 'unit': 'Hz',
+                     'detail': f'{100 * (r.get("estimated_fraction") or 0):.0f} % of '
+                               f'{r.get("wheel_rate_hz", 0):.0f} Hz measurements seen by the '
+                               f'peer; {100 * (r.get("estimate_valid_fraction") or 0):.0f} % '
+                               'flagged valid'})
         rows.append({'figure': f'{name}: CPU, three nodes', 'value': r['cpu_nodes'],
                      'unit': 'cores', 'target': '< 1', 'met': r['cpu_nodes'] < 1.0,
                      'detail': f'sim {r["cpu_simulator"]:.2f}, est {r["cpu_estimator"]:.2f}, '
