@@ -169,8 +169,12 @@ def percentiles(values, scale=1.0):
     return float(np.percentile(v, 50)), float(np.percentile(v, 99))
 
 
+#: Soil of the loop (``--soil``; default: bringup's).
+SOIL = ['paper_dense_sand']   # the bringup default
+
+
 def loop_commands_for(executor, extra):
-    cmds = loop_commands(soil='paper_dense_sand', plant='pressure', actuation='pressure',
+    cmds = loop_commands(soil=SOIL[0], plant='pressure', actuation='pressure',
                          scenario='step', extra={'simulator': dict(extra)})
     if executor == 'main':
         return cmds
@@ -322,7 +326,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--quick', action='store_true', help='short windows, fewer runs')
     parser.add_argument('--window', type=float, default=None, help='window per run (s)')
+    parser.add_argument('--soil', default=SOIL[0], help='soil profile of the loop')
     args = parser.parse_args(argv)
+    SOIL[0] = args.soil
     window = args.window or (4.0 if args.quick else 12.0)
     runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', {}),
             ('500 Hz loop (2 ms timer), main()', 'main', HZ500),
