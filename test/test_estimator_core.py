@@ -196,6 +196,11 @@ def test_reinitialises_after_forced_divergence(profiles):
     # After the re-initialisation on the last measurements the filter tracks again.
     e = est.estimate()
     assert abs(e.sinkage_m - data[-1][0][1]) < 3e-3
+    # A finite but absurd state (metres of sinkage) is divergence too.
+    est._ekf.x[2] = 50.0
+    est.predict(0.005, F_NOM)
+    assert est.reinit_reasons.get('state_out_of_range') == 1
+    assert abs(est.estimate().sinkage_m - data[-1][0][1]) < 3e-3
     # A covariance that is not positive definite is detected too.
     est._ekf.P[0, 0] = -1.0
     est.predict(0.005, F_NOM)

@@ -270,6 +270,49 @@ def test_reset_service_and_runtime_parameters(rig):
     assert node.filter.reinit_reasons.get('service') == 1
 
 
+def test_known_inputs_force_pressure_and_prior_changes(rig):
+    """The actuator force is a known input until it is stale; the pressure sets Kt, Ct."""
+    node, executor, peer, stream, got = rig()
+    feed(node, executor, peer, stream, 60)
+    force_pub = peer.node.create_publisher(itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0],
+                                           itf.FORCE_COMMAND[2])
+    pressure_pub = peer.node.create_publisher(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0],
+                                              itf.PRESSURE_SENSOR[2])
+    assert peer.spin_until(lambda: node.count_publishers(itf.FORCE_COMMAND[0]) >= 1
+                           and (executor.spin_once(timeout_sec=0.0) or True), 10.0)
+    t = stream.t_ns
+    force_pub.publish(conv.make_force(conv.ns_to_stamp(t), 'wheel', -2500.0))
+    for _ in range(100):
+        executor.spin_once(timeout_sec=0.005)
+        if node._force is not None:
+            break
+    assert node._force_at(t + NS // 10) == -2500.0
+    assert node._force_at(t + NS) == 0.0                  # older than the 0.5 s timeout
+    assert node.set_parameters([Parameter('use_force_command', value=False)])[0].successful
+    assert node._force_at(t + NS // 10) == 0.0
+    # A (low-passed) pressure of 400 kPa moves Kt to the tyre model's Kt(400 kPa).
+    tyre = node.filter.config.tyre
+    for k in range(1, 350):
+        stream.set_clock(t + k * 10_000_000)
+        pressure_pub.publish(conv.make_pressure(conv.ns_to_stamp(t + k * 10_000_000), 'wheel',
+                                                400e3, 0.0))
+        for _ in range(5):
+            executor.spin_once(timeout_sec=0.002)
+    assert node._pressure_kpa == pytest.approx(400.0, abs=1.0)
+    assert node.filter.elements.kt == pytest.approx(tyre.stiffness(node._applied_pressure))
+    assert abs(node._applied_pressure - 400.0) < 1.0
+    # An impossible pressure is rejected and counted.
+    pressure_pub.publish(conv.make_pressure(conv.ns_to_stamp(t + 3_500_000_000), 'wheel', 5e6,
+                                            0.0))
+    for _ in range(50):
+        executor.spin_once(timeout_sec=0.005)
+    assert node.rejections['pressure']['out_of_range'] >= 1
+    # A new nominal profile re-initialises the filter with its priors.
+    assert node.set_parameters([Parameter('nominal_profile', value='lete_sand')])[0].successful
+    assert node.filter_time_ns is None
+    assert node.filter.config.soil.name == 'lete_sand'
+
+
 def test_doc_parameter_table_lists_every_parameter():
     doc = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'doc', 'estimator.md')
     with open(doc, encoding='utf-8') as stream:

@@ -263,7 +263,7 @@ class EstimatorNode(Node):
         except conv.MessageError as exc:
             self.rejections['load'][exc.reason] += 1
             return
-        if not 0.0 <= load <= 1e6:
+        if not -1e5 <= load <= 1e6:      # a noisy reading of a small load may be negative
             self.rejections['load']['out_of_range'] += 1
             return
         if self._loads and t < self._loads[-1][0]:
@@ -506,8 +506,8 @@ class EstimatorNode(Node):
                 problems.append(f'{s} sensor silent')
         if f.nis_state == 'high':
             problems.append('NIS above its chi-square bound')
-        elif f.nis_state == 'low':
-            problems.append('NIS below its chi-square bound (over-conservative)')
+        # nis_state 'low' (over-conservative: the noise parameters are larger than the
+        # innovations show) is reported in the values only: it is safe.
         if self.overruns:
             problems.append(f'{self.overruns} callbacks longer than half the measurement '
                             'period (not keeping up)')

@@ -51,6 +51,8 @@ _H = {
     'wheel': np.array([[1.0, 0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 1.0, 0, 0, 0, 0]]),
     'deflection': np.array([[1.0, -1.0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 1.0, -1.0, 0, 0, 0]]),
 }
+#: Prediction step lengths are rounded to this (s).
+DT_QUANTUM_S = 1e-4
 #: Plausible measurement ranges (m, m/s): a value outside is 'impossible', not an outlier.
 POSITION_LIMIT_M = (-0.5, 2.0)
 VELOCITY_LIMIT_MPS = 20.0
@@ -415,17 +417,22 @@ class SoilStiffnessEKF:
         exact Frechet derivative from one 24x24 block exponential, and accurate to 1e-5
         relative) and refreshed when theta or mu has moved by more than
         ``refresh_tolerance``; in between they are corrected to first order, so the
-        transition is continuous in the parameters.
+        transition is continuous in the parameters. One entry is kept per step length (a
+        few: stamps on a jittery clock give many distinct dt, see :meth:`predict`).
         """
-        c = self._cache
+        if self._cache is None:
+            self._cache = {}
+        c = self._cache.get(dt)
         tol = self._config.refresh_tolerance
-        if c is None or c[0] != dt or abs(theta - c[1]) > tol or abs(mu - c[2]) > tol:
+        if c is None or abs(theta - c[1]) > tol or abs(mu - c[2]) > tol:
+            if c is None and len(self._cache) >= 16:
+                self._cache.clear()
             h = 1e-5
             phi = self._zoh(dt, theta, mu)
             d_theta = (self._zoh(dt, theta + h, mu) - phi) / h
             d_mu = (self._zoh(dt, theta, mu + h) - phi) / h
-            c = self._cache = (dt, theta, mu, phi[:, :6], phi[:, 6:], d_theta[:, :6],
-                               d_theta[:, 6:], d_mu[:, :6], d_mu[:, 6:])
+            c = self._cache[dt] = (dt, theta, mu, phi[:, :6], phi[:, 6:], d_theta[:, :6],
+                                   d_theta[:, 6:], d_mu[:, :6], d_mu[:, 6:])
             self.counters['discretisations'] = self.counters.get('discretisations', 0) + 1
         _, theta_c, mu_c, ad, bd, dad_t, dbd_t, dad_m, dbd_m = c
         d_t, d_m = theta - theta_c, mu - mu_c
@@ -464,6 +471,11 @@ class SoilStiffnessEKF:
         dt = float(dt)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ParameterError(f'SoilStiffnessEKF.predict: dt = {dt}; expected dt > 0')
+        # Step lengths are quantised to DT_QUANTUM_S (at least one quantum) so that a jittery
+        # stamp sequence reuses a few cached exact discretisations instead of computing one
+        # per step; the timing error (<= half a quantum, 50 us) moves the state by less than
+        # 0.05 mm at 1 m/s, a tenth of the position noise.
+        dt = max(round(dt / DT_QUANTUM_S), 1) * DT_QUANTUM_S
         u = np.array([float(load_n), float(force_n)])
         if not np.all(np.isfinite(u)):
             raise ParameterError(f'SoilStiffnessEKF.predict: inputs {u} are not finite')
@@ -632,6 +644,10 @@ class SoilStiffnessEKF:
         reason = None
         if not (np.all(np.isfinite(ekf.x)) and np.all(np.isfinite(p))):
             reason = 'non_finite_state'
+        elif np.any(np.abs(ekf.x[:3]) > 2.0 * POSITION_LIMIT_M[1]) or np.any(
+                np.abs(ekf.x[3:6]) > 2.0 * VELOCITY_LIMIT_MPS):
+            # Finite but physically absurd (metres of sinkage): a diverged filter.
+            reason = 'state_out_of_range'
         else:
             try:
                 np.linalg.cholesky(p)
