@@ -382,19 +382,19 @@ def test_timer_is_locked_to_the_wall_clock_times_the_real_time_factor(make_node)
         node.tick(100.0 + 0.001 * k)
     assert node.steps == 25                              # 10 ms wall x 2.5 / 1 ms
     node.tick(100.013)                                   # a late tick catches up
-    assert node.steps == 32
+    assert node.steps == 33                              # 32.5 steps due: rounded
     node.tick(101.0)                                     # far behind: at most 4 periods
-    assert node.steps == 42 and node._overruns == 1
+    assert node.steps == 43 and node._overruns == 1
     node.tick(101.002)                                   # re-anchored after the overrun
-    assert node.steps == 47
+    assert node.steps == 48
     node.set_parameters([Parameter('paused', value=True)])
     node.tick(102.0)
-    assert node.steps == 47
+    assert node.steps == 48
     node.set_parameters([Parameter('paused', value=False),
                          Parameter('real_time_factor', value=10.0)])
     node.tick(200.0)
     node.tick(200.001)
-    assert node.steps == 57
+    assert node.steps == 58
 
 
 def test_more_than_one_command_publisher_is_a_warning(make_node, domain_id):

@@ -416,7 +416,9 @@ class SimulatorNode(Node):
             self._anchor = (wall_s, self.steps)
             return 0
         wall0, steps0 = self._anchor
-        n = steps0 + int((wall_s - wall0) * rtf / self.dt + 1e-9) - self.steps
+        # Rounded, not floored: a tick a few microseconds early must not push the sample that
+        # falls due at the end of this batch into the next one (5 ms older when published).
+        n = steps0 + int(round((wall_s - wall0) * rtf / self.dt)) - self.steps
         limit = max(1, int(math.ceil(4.0 * self._period * rtf / self.dt)))
         if n > limit:
             self._overruns += 1
