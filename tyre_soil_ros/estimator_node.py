@@ -110,8 +110,8 @@ SCHEMA = [
           'rejected', 's', 0.0, 10.0),
     Param('pressure_time_constant_s', 0.5, 'Low-pass time constant of the measured tyre '
           'pressure (Kt, Ct follow it)', 's', 0.0, 100.0),
-    Param('valid_stiffness_rel_sigma', 0.2, 'Estimates are flagged invalid while the '
-          'stiffness relative std is above this', '', 1e-4, 100.0),
+    Param('valid_stiffness_rel_sigma', 0.2, 'The stiffness estimate is flagged invalid while '
+          'its relative std is above this (sinkage and deflection do not wait for it)', '', 1e-4, 100.0),
     Param('frame_id', 'wheel', 'header.frame_id of the published estimates', read_only=True),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
           60.0, read_only=True),
@@ -434,15 +434,23 @@ class EstimatorNode(Node):
             self.publish_estimates(now)
 
     # -- outputs --------------------------------------------------------------------------
-    def estimate_valid(self):
-        """Initialised, position sensors fresh, filter healthy and stiffness converged."""
+    def estimate_valid(self, stiffness=True):
+        """Initialised, position sensors fresh and filter healthy; for the stiffness also
+        converged (relative sigma below ``valid_stiffness_rel_sigma``).
+
+        Sinkage and deflection do not wait for the stiffness: they are observed directly
+        (Zs = Zw - delta), and a stiffness still converging (after a terrain or pressure
+        change) must not put the controller into its safe state.
+        """
         if self.filter_time_ns is None:
             return False
         silence = self._silence_ns()
         if silence is None or silence > self.params['invalid_after_s'] * NS:
             return False
         e = self.filter.estimate()
-        return bool(e.valid and e.stiffness_sigma_n_per_m
+        if not e.valid:
+            return False
+        return bool(not stiffness or e.stiffness_sigma_n_per_m
                     <= self.params['valid_stiffness_rel_sigma'] * e.stiffness_n_per_m)
 
     def publish_estimates(self, t_ns):
@@ -455,14 +463,15 @@ class EstimatorNode(Node):
             self.rejections['wheel']['non_finite_estimate'] += 1
             return
         stamp = conv.ns_to_stamp(t_ns)
-        valid = self.estimate_valid()
+        valid = self.estimate_valid(stiffness=False)
         f = self._frame
         self._pub['sinkage'].publish(conv.make_scalar(stamp, f, e.sinkage_m,
                                                       e.sinkage_sigma_m, valid))
         self._pub['deflection'].publish(conv.make_scalar(stamp, f, e.deflection_m,
                                                          e.deflection_sigma_m, valid))
-        self._pub['stiffness'].publish(conv.make_scalar(stamp, f, e.stiffness_n_per_m,
-                                                        e.stiffness_sigma_n_per_m, valid))
+        self._pub['stiffness'].publish(conv.make_scalar(
+            stamp, f, e.stiffness_n_per_m, e.stiffness_sigma_n_per_m,
+            valid and self.estimate_valid(stiffness=True)))
         state = conv.make_joint_state(stamp, itf.MASS_NAMES, e.state[:3], e.state[3:],
                                       [0.0, 0.0, 0.0])
         state.header.frame_id = f
