@@ -77,7 +77,8 @@ def markdown_table(schema):
             rng = f'[{"" if p.low is None else p.low}, {"" if p.high is None else p.high}]'
         else:
             rng = ''
-        rows.append(f'| `{p.name}` | `{p.default!r}` | {p.unit} | {rng} | '
+        default = '[]' if isinstance(p.default, Parameter.Type) else repr(p.default)
+        rows.append(f'| `{p.name}` | `{default}` | {p.unit} | {rng} | '
                     f'{"no" if p.read_only else "yes"} | {p.description} |')
     return '\n'.join(rows)
 
