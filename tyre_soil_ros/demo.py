@@ -47,8 +47,12 @@ def run_loop(actuation, out_dir, duration_s, domain_id, progress=print):
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    # The controller never inflates above the nominal (road) pressure: on firm soil the
+    # paper's error e = deflection - sinkage is positive and would inflate the tyre, which
+    # raises the sinkage there (measured: 8.2 -> 13.5 mm on dense sand at 700 kPa).
     commands = loop_commands(DEFAULT_SOIL, 'pressure', actuation, 'step',
-                             terrain=[f'{TERRAIN_TIME_S}:{LOOSE_SOIL}'], sim_time=True)
+                             terrain=[f'{TERRAIN_TIME_S}:{LOOSE_SOIL}'], sim_time=True,
+                             extra={'controller': {'ctis_max_kpa': 276.0}})
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     recorder = Recorder(RECORDED, context=context,
