@@ -1,0 +1,404 @@
+"""Lost, late and duplicated messages, and dying nodes, with the real executables (issue 8).
+
+Faults are injected by ``python -m tyre_soil_ros.tools.fault_relay`` (seeded) between nodes:
+a node's input topics are remapped (``-r sensors/wheel:=faulty/sensors/wheel``) to the
+relay's output. Nodes are killed with SIGKILL (their process group) and restarted with the
+same command line. Time bounds are checked on message stamps (the controller's and the
+estimator's clocks), not on the test's wall clock.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from ros_helpers import Peer, ros_env
+from test_robustness_inputs import all_finite, Diagnostics, stamp_ns, STATE
+from tyre_soil_ros import interfaces as itf
+from tyre_soil_ros.bringup import Loop, loop_commands
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
+
+NS = 1_000_000_000
+ESTIMATE_TIMEOUT_S = 0.2      # controller defaults (config/controller.yaml)
+WATCHDOG_PERIOD_S = 0.05
+FORCE_LIMIT_N = 50e3
+PRESSURE_RATE_KPA_S = 10.0
+FORCE_RATE_N_S = 1e6
+
+
+def relay_command(topics, name, **params):
+    cmd = [sys.executable, '-m', 'tyre_soil_ros.tools.fault_relay', *topics, '--ros-args',
+           '-r', f'__node:={name}']
+    for key, value in params.items():
+        cmd += ['-p', f'{key}:={value}']
+    return cmd
+
+
+def remap(cmd, topics):
+    return cmd + [arg for t in topics for arg in ('-r', f'{t}:=faulty/{t}')]
+
+
+def start(tmp_path, domain_id, commands, name):
+    return Loop(commands, env=ros_env(domain_id), log_dir=str(tmp_path / name)).start()
+
+
+def kill9(loop, name):
+    proc = loop.processes[name]
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(5.0)
+
+
+def restart(loop, name):
+    out = open(os.path.join(loop.log_dir, f'{name}.restarted.log'), 'wb')
+    loop._logs.append(out)
+    loop.processes[name] = subprocess.Popen(loop.commands[name], env=loop.env, stdout=out,
+                                            stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def set_params(peer, node, **values):
+    client = AsyncParameterClient(peer.node, node)
+    assert client.wait_for_services(timeout_sec=10.0), f'{node} parameter services'
+    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+    peer.spin_until(future.done, 10.0)
+    results = future.result().results
+    assert all(r.successful for r in results), [r.reason for r in results]
+
+
+def alive_or_fail(peer, loop, predicate, timeout, what):
+    ok = peer.spin_until(lambda: predicate() or bool(loop.failed()), timeout)
+    assert not loop.failed(), f'{loop.failed()} exited; logs in {loop.log_dir}'
+    assert ok, f'timed out waiting for {what}'
+
+
+class Watch:
+    """The Peer's view of the loop: estimates, commands, controller state, diagnostics."""
+
+    def __init__(self, peer):
+        self.peer = peer
+        self.diag = Diagnostics(peer)
+        self.sinkage = peer.collect(*itf.ESTIMATE_SINKAGE)
+        self.deflection = peer.collect(*itf.ESTIMATE_DEFLECTION)
+        self.force = peer.collect(*itf.FORCE_COMMAND)
+        self.pressure = peer.collect(*itf.PRESSURE_COMMAND)
+        self.state = peer.collect(*itf.CONTROLLER_STATE)
+
+    def closed(self, since=0):
+        """The controller answers valid estimates (not in its safe state) since index."""
+        s = self.state[since:]
+        return bool(self.sinkage) and len(s) > 20 and all(
+            m.position[STATE['safe_state']] == 0.0 for m in s[-20:])
+
+    def safe(self):
+        return bool(self.state) and self.state[-1].position[STATE['safe_state']] == 1.0
+
+    def check_outputs(self):
+        for store in (self.sinkage, self.deflection, self.force, self.pressure, self.state):
+            ok, bad = all_finite(store)
+            assert ok, f'non-finite output {bad}'
+        f = np.array([m.wrench.force.z for m in self.force])
+        assert np.all(np.abs(f) <= FORCE_LIMIT_N)
+        p = np.array([m.fluid_pressure for m in self.pressure])
+        assert np.all((p >= 100e3) & (p <= 700e3))
+
+
+def loop_config(**kwargs):
+    base = dict(soil='paper_loose_sand', plant='paper', actuation='force', scenario='constant')
+    base.update(kwargs)
+    return loop_commands(**base)
+
+
+# -- lost messages ---------------------------------------------------------------------------
+def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
+        domain_id, tmp_path):
+    """Relay A drops 30 % of the estimator's wheel and deflection measurements; relay B
+    (between estimator and controller) passes everything, then drops 100 %."""
+    sensors = [itf.WHEEL_SENSOR[0], itf.DEFLECTION_SENSOR[0]]
+    estimates = [itf.ESTIMATE_SINKAGE[0], itf.ESTIMATE_DEFLECTION[0]]
+    commands = loop_config()
+    commands = {'relay_sensors': relay_command(sensors, 'relay_sensors', drop=0.3, seed=1),
+                'relay_estimates': relay_command(estimates, 'relay_estimates', seed=2),
+                'simulator': commands['simulator'],
+                'estimator': remap(commands['estimator'], sensors),
+                'controller': remap(commands['controller'], estimates)}
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        loop = start(tmp_path, domain_id, commands, 'drop')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            n0 = len(w.state)
+            peer.spin_for(5.0)          # the force loop settles in ~2.6 s (doc/controller.md)
+            relay = w.diag.fresh(peer, 'relay_sensors')
+            ctl = w.diag.fresh(peer, 'controller')
+            n1 = len(w.state)
+            # 100 % drop between estimator and controller.
+            set_params(peer, 'relay_estimates', drop=1.0)
+            alive_or_fail(peer, loop, lambda: w.safe() and len(w.state) > n1 + 5, 5.0,
+                          'the safe state')
+            peer.spin_for(1.0)
+            safe_diag = w.diag.fresh(peer, 'controller')
+        finally:
+            loop.stop()
+    w.check_outputs()
+    # The relay dropped 30 % (binomial, n > 1000: 3 sigma < 4 %).
+    for topic in sensors:
+        received = float(relay[f'{topic}_received'])
+        dropped = float(relay[f'{topic}_dropped'])
+        assert received > 1000
+        assert dropped / received == pytest.approx(0.3, abs=0.04)
+    # Every command the controller sent while closed answers one estimate pair the estimator
+    # published (same stamp; the error is deflection - sinkage of exactly that pair), stamps
+    # strictly increasing: no command is based on stale or reused data.
+    sink = {stamp_ns(m): m.vector.x for m in w.sinkage}
+    defl = {stamp_ns(m): m.vector.x for m in w.deflection}
+    first = min(stamp_ns(w.sinkage[0]), stamp_ns(w.deflection[0]))   # the Peer's discovery
+    closed = [m for m in w.state[n0:n1] if m.position[STATE['safe_state']] == 0.0
+              and stamp_ns(m) > first]
+    assert len(closed) > 300, f'{len(closed)} closed-loop commands in 5 s'
+    stamps = [stamp_ns(m) for m in closed]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    for m in closed:
+        t = stamp_ns(m)
+        assert t in sink and t in defl, 'command answers no published estimate pair'
+        assert m.position[STATE['error']] == pytest.approx(defl[t] - sink[t], abs=1e-12)
+    # The loop is closed: the deflection-minus-sinkage error, -62 mm passive (41.6 - 103.7
+    # mm, doc/controller.md), is regulated to within 3 mm over the last second.
+    tail = [m.position[STATE['error']] for m in closed if stamp_ns(m) > stamps[-1] - NS]
+    assert np.max(np.abs(tail)) < 3e-3, f'error {np.max(np.abs(tail)) * 1e3:.1f} mm'
+    assert ctl['safe_state'] == 'False'
+    # 100 % drop: the first safe-state message comes within the estimate timeout plus one
+    # watchdog period of the last answered estimate's stamp (+ 30 ms for timer jitter).
+    last_closed = max(i for i, m in enumerate(w.state)
+                      if m.position[STATE['safe_state']] == 0.0)
+    first_safe = w.state[last_closed + 1]
+    gap = (stamp_ns(first_safe) - stamp_ns(w.state[last_closed])) / NS
+    assert ESTIMATE_TIMEOUT_S <= gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, gap
+    after = [m for m in w.state[last_closed + 1:]]
+    assert all(m.position[STATE['output']] == 0.0 for m in after), 'force not zero'
+    held = [m.position[STATE['pressure_setpoint']] for m in after]
+    assert max(held) == min(held), 'pressure not held'
+    assert safe_diag['safe_state'] == 'True' and safe_diag['safe_reason'] == 'stale_estimate'
+    assert safe_diag['_level'] == 1
+
+
+# -- late messages ---------------------------------------------------------------------------
+def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
+    """Relay L delays the links estimator -> controller and controller -> simulator, relay S
+    the estimator's measurements. Messages keep their stamps, so a late one is old:
+
+    * L 0.3 s: the controller rejects the estimates as stale (timeout 0.2 s): safe state;
+    * L 0.7 s: the simulator also rejects the commands (timeout 0.5 s): watchdog, passive;
+    * S 0.3 s: the estimator's filter clock has run on (predict-only through the gap), the
+      late measurements are out of order, the estimates are flagged invalid: safe state;
+    * S 1.5 s: the measurements are beyond max_stamp_age_s (1 s): rejected as stale;
+    * no delay: the loop closes again.
+    """
+    sensors = [itf.WHEEL_SENSOR[0], itf.DEFLECTION_SENSOR[0]]
+    links = [itf.ESTIMATE_SINKAGE[0], itf.ESTIMATE_DEFLECTION[0], itf.FORCE_COMMAND[0],
+             itf.PRESSURE_COMMAND[0]]
+    base = loop_config()
+    commands = {'relay_s': relay_command(sensors, 'relay_s', seed=3),
+                'relay_l': relay_command(links, 'relay_l', seed=4),
+                'simulator': remap(base['simulator'], links[2:]),
+                'estimator': remap(base['estimator'], sensors),
+                'controller': remap(base['controller'], links[:2])}
+    phases = {}
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        loop = start(tmp_path, domain_id, commands, 'delay')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            for name, relay, delay in (('L0.3', 'relay_l', 0.3), ('L0.7', 'relay_l', 0.7),
+                                       ('S0.3', 'relay_s', 0.3), ('S1.5', 'relay_s', 1.5)):
+                if name == 'S0.3':
+                    set_params(peer, 'relay_l', delay_s=0.0)
+                set_params(peer, relay, delay_s=delay)
+                peer.spin_for(delay + 1.5)
+                phases[name] = {n: w.diag.fresh(peer, n)
+                                for n in ('estimator', 'controller', 'simulator')}
+                phases[name]['safe'] = w.safe()
+                alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
+            set_params(peer, 'relay_s', delay_s=0.0)
+            n = len(w.state)
+            alive_or_fail(peer, loop, lambda: w.closed(n), 20.0, 'the loop to close again')
+        finally:
+            loop.stop()
+    w.check_outputs()
+
+    def num(phase, node, key):
+        return float(phases[phase][node].get(key, 0))
+    assert phases['L0.3']['safe']
+    assert phases['L0.3']['controller']['safe_reason'] == 'stale_estimate'
+    assert num('L0.3', 'controller', 'rejected_stale_stamp') > 100
+    assert phases['L0.3']['simulator']['force_command_watchdog'] == 'ok'   # 0.3 < 0.5 s
+    assert num('L0.7', 'simulator', 'force_command_rejected_stale_stamp') > 10
+    assert phases['L0.7']['simulator']['force_command_watchdog'] == 'timeout'
+    assert phases['L0.7']['simulator']['_level'] == 1
+    assert phases['S0.3']['safe']
+    assert phases['S0.3']['estimator']['valid'] == 'False'
+    assert phases['S0.3']['controller']['safe_reason'] == 'flagged_invalid'
+    assert (num('S0.3', 'estimator', 'wheel_rejected_out_of_order')
+            - num('L0.7', 'estimator', 'wheel_rejected_out_of_order')) > 50
+    assert num('S1.5', 'estimator', 'wheel_rejected_stale_stamp') > 100
+    assert phases['S1.5']['estimator']['valid'] == 'False' and phases['S1.5']['safe']
+
+
+# -- dying nodes -----------------------------------------------------------------------------
+def steps_across(state, start, pressure_rate=PRESSURE_RATE_KPA_S):
+    """Largest pressure-setpoint step between consecutive controller messages after index
+    ``start``, relative to what the rate limit allows over their stamp difference (Pa)."""
+    worst = 0.0
+    for a, b in zip(state[start:], state[start + 1:]):
+        dt = max((stamp_ns(b) - stamp_ns(a)) / NS, 0.0)
+        i = STATE['pressure_setpoint']
+        step = abs(b.position[i] - a.position[i])
+        worst = max(worst, step - pressure_rate * 1e3 * dt)
+    return worst
+
+
+def test_kill_and_restart_the_estimator(domain_id, tmp_path):
+    """kill -9 the estimator: the controller holds (safe state, zero force, pressure held)
+    within its timeout plus one period; restarted, the loop is closed again within 5 s and
+    the pressure command never steps more than its rate limit allows."""
+    fast_ctis = {'ctis_time_constant_s': 1.0, 'ctis_max_rate_kpa_per_s': 100.0}
+    commands = loop_config(plant='pressure', actuation='pressure',
+                           extra={'simulator': fast_ctis})
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        loop = start(tmp_path, domain_id, commands, 'kill_estimator')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            peer.spin_for(2.0)          # the pressure moves away from its nominal value
+            n_kill = len(w.state)
+            kill9(loop, 'estimator')
+            assert peer.spin_until(w.safe, 5.0), 'controller not in its safe state'
+            peer.spin_for(1.0)
+            safe_diag = w.diag.fresh(peer, 'controller')
+            n_restart = len(w.state)
+            restart(loop, 'estimator')
+            closed = peer.spin_until(lambda: w.closed(n_restart), 5.0)
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 15.0, 'a closed loop')
+            peer.spin_for(1.0)
+        finally:
+            loop.stop()
+    w.check_outputs()
+    assert closed, 'the loop did not close within 5 s of the restart'
+    last = max(i for i in range(n_kill) if w.state[i].position[STATE['safe_state']] == 0.0)
+    # Hold: first safe message within timeout + period (+30 ms jitter) of the last answer.
+    first_safe = next(i for i in range(last, len(w.state))
+                      if w.state[i].position[STATE['safe_state']] == 1.0)
+    gap = (stamp_ns(w.state[first_safe]) - stamp_ns(w.state[last])) / NS
+    assert gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, gap
+    safe = [m for m in w.state[first_safe:n_restart]]
+    assert all(m.position[STATE['output']] == 0.0 for m in safe)
+    held = {m.position[STATE['pressure_setpoint']] for m in safe}
+    assert len(held) == 1, 'pressure not held'
+    assert held.pop() < 270e3, 'the loop had not moved the pressure (test has no power)'
+    assert safe_diag['safe_reason'] == 'stale_estimate' and safe_diag['_level'] == 1
+    # No jump: the setpoint never steps faster than its 10 kPa/s rate limit (+ 1 Pa).
+    assert steps_across(w.state, last - 5) <= 1.0
+
+
+def test_kill_and_restart_the_simulator(domain_id, tmp_path):
+    """kill -9 the simulator: no measurements, the estimates go invalid, the controller
+    holds; restarted (fresh plant), the loop closes again within 5 s."""
+    commands = loop_config()
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        loop = start(tmp_path, domain_id, commands, 'kill_simulator')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            kill9(loop, 'simulator')
+            assert peer.spin_until(w.safe, 5.0), 'controller not in its safe state'
+            peer.spin_for(0.5)
+            safe_diag = w.diag.fresh(peer, 'controller')
+            n_restart = len(w.state)
+            restart(loop, 'simulator')
+            closed = peer.spin_until(lambda: w.closed(n_restart), 5.0)
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 15.0, 'a closed loop')
+        finally:
+            loop.stop()
+    w.check_outputs()
+    assert closed, 'the loop did not close within 5 s of the restart'
+    assert safe_diag['safe_state'] == 'True'
+    assert safe_diag['safe_reason'] in ('flagged_invalid', 'stale_estimate')
+    held = [m for m in w.state[:n_restart] if m.position[STATE['safe_state']] == 1.0]
+    assert held and all(m.position[STATE['output']] == 0.0 for m in held)
+
+
+def test_kill_and_restart_the_controller(domain_id, tmp_path):
+    """kill -9 the controller: the simulator's watchdog falls back to passive (force 0)
+    within its command timeout; restarted, the loop closes again within 5 s and the restarted
+    controller starts from zero force, the passive value (no jump)."""
+    commands = loop_config()
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        loop = start(tmp_path, domain_id, commands, 'kill_controller')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            kill9(loop, 'controller')
+            assert peer.spin_until(
+                lambda: w.diag.get('simulator', 'force_command_watchdog') == 'timeout', 5.0)
+            sim_diag = w.diag.fresh(peer, 'simulator')
+            n_restart = len(w.state)
+            t_restart = peer.node.get_clock().now().nanoseconds
+            restart(loop, 'controller')
+            closed = peer.spin_until(lambda: w.closed(n_restart), 5.0)
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 15.0, 'a closed loop')
+            peer.spin_for(0.5)
+            sim_after = w.diag.fresh(peer, 'simulator')
+        finally:
+            loop.stop()
+    w.check_outputs()
+    assert closed, 'the loop did not close within 5 s of the restart'
+    assert sim_diag['_level'] == 1 and 'timed out' in sim_diag['_message']
+    assert float(sim_diag['force_command_timeouts']) >= 1
+    assert sim_after['force_command_watchdog'] == 'ok'
+    # The restarted controller starts from zero force (the passive value the plant fell
+    # back to) and is rate-limited from there: the first force the Peer sees is within the
+    # rate limit times the time since the restart, every later step within the rate limit.
+    restarted = w.state[n_restart:]
+    out = STATE['output']
+    elapsed = (stamp_ns(restarted[0]) - t_restart) / NS
+    assert abs(restarted[0].position[out]) <= FORCE_RATE_N_S * max(elapsed, 0.0) + 1e-6
+    for a, b in zip(restarted, restarted[1:]):
+        dt = (stamp_ns(b) - stamp_ns(a)) / NS
+        assert abs(b.position[out] - a.position[out]) <= FORCE_RATE_N_S * dt + 1e-6
+
+
+@pytest.mark.xfail(strict=True, reason='controller_node.py: a restarted controller holds '
+                   'nominal_pressure_kpa (276 kPa), not the tyre pressure the plant holds; '
+                   'with pressure actuation its first command jumps (see doc/robustness.md)')
+def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_path):
+    """Pressure actuation: after a kill -9 of the controller the simulator holds the tyre
+    pressure where it was; the restarted controller's first pressure command should continue
+    from there (within 5 kPa), not jump back to its nominal pressure."""
+    fast_ctis = {'ctis_time_constant_s': 0.5, 'ctis_max_rate_kpa_per_s': 200.0}
+    commands = loop_config(plant='pressure', actuation='pressure',
+                           extra={'simulator': fast_ctis,
+                                  'controller': {'pressure_rate_kpa_per_s': 50.0}})
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        truth = peer.collect(*itf.TRUTH_PRESSURE)
+        loop = start(tmp_path, domain_id, commands, 'restart_pressure')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            peer.spin_for(3.0)
+            kill9(loop, 'controller')
+            peer.spin_for(1.0)
+            held = truth[-1].fluid_pressure
+            n_restart = len(w.pressure)
+            restart(loop, 'controller')
+            alive_or_fail(peer, loop, lambda: len(w.pressure) > n_restart, 15.0,
+                          'the restarted controller')
+        finally:
+            loop.stop()
+    assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
+    first = w.pressure[n_restart].fluid_pressure
+    assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, ' \
+        f'tyre held at {held / 1e3:.1f} kPa'
