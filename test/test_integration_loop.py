@@ -52,9 +52,11 @@ def set_params(peer, node, params, timeout=10.0):
 
 
 # Documented topics: (spec, nominal rate Hz in the default configuration, value check).
+# The linear model has no loss of contact: the force controller's transient on dense sand can
+# lift the wheel above its unloaded position (negative Zw, negative deflection by some cm).
 DOCUMENTED = [
     (itf.WHEEL_SENSOR, 200.0, lambda m: -0.1 < m.position[0] < 0.6),
-    (itf.DEFLECTION_SENSOR, 200.0, lambda m: -0.01 < m.position[0] < 0.2),
+    (itf.DEFLECTION_SENSOR, 200.0, lambda m: -0.05 < m.position[0] < 0.2),
     (itf.LOAD_SENSOR, 200.0, lambda m: -500.0 < m.wrench.force.z < 2 * F),
     (itf.PRESSURE_SENSOR, 100.0, lambda m: 50e3 < m.fluid_pressure < 800e3),
     (itf.TRUTH_STATE, 100.0, lambda m: list(m.name) == list(itf.MASS_NAMES)),

@@ -25,12 +25,11 @@ reported on /diagnostics, and on the next valid pair the controller resumes bump
 (:meth:`SinkageController.resume`).
 """
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from . import conversions as conv
+from . import node_main
 from . import interfaces as itf
 from .core.errors import ParameterError
 from .core.params import TYRES
@@ -50,6 +49,7 @@ REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_
 # Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
 # (doc/controller.md gives the run and its margins).
 SCHEMA = [
+    node_main.EXECUTOR_PARAM,
     # -- PID -----------------------------------------------------------------------------
     Param('kp', DEFAULT_GAINS['force'][0], 'Proportional gain', 'N/m', 0.0, 1e9),
     Param('ki', DEFAULT_GAINS['force'][1], 'Integral gain', 'N/(m s)', 0.0, 1e10),
@@ -356,24 +356,7 @@ class ControllerNode(Node):
 
 def main(args=None):
     """Entry point of ``ros2 run tyre_soil_ros controller``."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ControllerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterError) as exc:
-        rclpy.logging.get_logger('controller').fatal(str(exc))
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return node_main.run(ControllerNode, 'controller', args)
 
 
 if __name__ == '__main__':

@@ -22,13 +22,12 @@ from collections import Counter, deque
 import math
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from . import conversions as conv
+from . import node_main
 from . import interfaces as itf
 from .core.errors import ParameterError, ProfileError
 from .core.estimator import EstimatorConfig, Gating, Noise, SoilStiffnessEKF
@@ -44,6 +43,7 @@ REJECTION_REASONS = ('non_finite', 'wrong_names', 'wrong_length', 'impossible', 
                      'future_stamp', 'stale_stamp', 'out_of_order', 'out_of_range', 'gated')
 
 SCHEMA = [
+    node_main.EXECUTOR_PARAM,
     # -- priors and structure -------------------------------------------------------------
     Param('nominal_profile', 'paper_loose_sand', 'Soil profile whose identification gives '
           'the priors Ms, Mss (ratio), Cs, the compliance split and the initial stiffness; '
@@ -111,7 +111,8 @@ SCHEMA = [
     Param('pressure_time_constant_s', 0.5, 'Low-pass time constant of the measured tyre '
           'pressure (Kt, Ct follow it)', 's', 0.0, 100.0),
     Param('valid_stiffness_rel_sigma', 0.2, 'The stiffness estimate is flagged invalid while '
-          'its relative std is above this (sinkage and deflection do not wait for it)', '', 1e-4, 100.0),
+          'its relative std is above this (sinkage and deflection do not wait for it)', '',
+          1e-4, 100.0),
     Param('frame_id', 'wheel', 'header.frame_id of the published estimates', read_only=True),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
           60.0, read_only=True),
@@ -560,20 +561,8 @@ class EstimatorNode(Node):
 
 def main(args=None):
     """Entry point of ``ros2 run tyre_soil_ros estimator``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EstimatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return node_main.run(EstimatorNode, 'estimator', args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -26,13 +26,12 @@ import time
 
 # (OPENBLAS_NUM_THREADS=1 is set by the package's __init__, before numpy loads.)
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from . import conversions as conv
+from . import node_main
 from . import interfaces as itf
 from .core.errors import ParameterError, ProfileError
 from .core.plant import ACTUATIONS, Ctis, Plant, PlantConfig, PLANTS
@@ -48,6 +47,7 @@ NS = 1_000_000_000
 
 #: The parameter schema of the node (``doc/simulator.md`` renders it with markdown_table).
 SCHEMA = [
+    node_main.EXECUTOR_PARAM,
     # -- time ---------------------------------------------------------------------------
     Param('internal_step_s', 0.001, 'Fixed internal integration step of the plant', 's',
           1e-5, 0.01, read_only=True),
@@ -615,32 +615,7 @@ class SimulatorNode(Node):
 
 def main(args=None):
     """Entry point of ``ros2 run tyre_soil_ros simulator``."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SimulatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as exc:  # noqa: BLE001 - decided below
-        if node is not None and not rclpy.ok():
-            # SIGINT shut the context down while a timer callback was publishing (rclpy
-            # raises RCLError 'publisher's context is invalid'): a normal shutdown.
-            pass
-        elif node is None and isinstance(exc, (ValueError, ParameterError, ProfileError)):
-            # Invalid parameters at start-up (the message names parameter, file, profile, key).
-            rclpy.logging.get_logger('simulator').fatal(str(exc))
-            code = 1
-        else:
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return node_main.run(SimulatorNode, 'simulator', args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,84 @@
+"""The ``main()`` shared by the three nodes: init, build, spin with the chosen executor, exit.
+
+The executor is each node's read-only ``executor`` parameter:
+
+* ``events`` (default): ``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` (its
+  ``spin()`` busy-hangs with the PyPI Jazzy wheels). Measured by ``bench/bench_ros_loop.py``
+  and ``bench/pingpong.py`` on this 2-core machine: the lowest median round trip (0.44 against
+  0.75 ms for SingleThreaded), about half the CPU, and the highest simulator step rate at
+  1 kHz (doc/benchmarks.md).
+* ``single``: ``SingleThreadedExecutor.spin()``, rclpy's reference executor.
+
+MultiThreaded is not offered: it could not hold a 1 kHz timer here (285-433 Hz).
+
+Signals: rclpy's own handlers are not installed. SIGINT and SIGTERM only set a flag that the
+spin loop checks between callbacks (at least every 0.1 s), so a callback is never interrupted
+half-way (with rclpy's handlers, a Ctrl-C landing in the simulator's timer callback was logged
+as a FATAL exception and its last publications failed on an invalid context); then the node is
+destroyed and the context shut down in order.
+"""
+
+import signal
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from .ros_params import Param
+
+EXECUTORS = ('events', 'single')
+
+#: The parameter every node declares in its schema.
+EXECUTOR_PARAM = Param('executor', 'events', 'Executor that spins the node: events (rclpy '
+                       'EventsExecutor driven by spin_once) or single (SingleThreadedExecutor)',
+                       choices=EXECUTORS, read_only=True)
+
+
+def spin(node, kind, stop=()):
+    """Spin ``node`` until ``stop`` is non-empty or its context is shut down."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while node.context.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown()
+
+
+def run(node_class, name, args=None, fatal=(ValueError,)):
+    """Entry point of ``ros2 run tyre_soil_ros <name>``; returns the exit status.
+
+    A configuration error (``fatal``, raised while the node is built) is logged as FATAL
+    with its message and gives exit status 1; Ctrl-C gives 0.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda number, _frame: stop.append(number))
+    node = None
+    code = 0
+    try:
+        node = node_class()
+        spin(node, node.get_parameter('executor').value, stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - decided below
+        if node is not None and not node.context.ok():
+            # SIGINT shut the context down while a callback was publishing (rclpy raises
+            # RCLError "publisher's context is invalid"): a normal shutdown.
+            pass
+        elif node is None and isinstance(exc, fatal):
+            # Invalid configuration at start-up: the message names parameter, file, profile.
+            rclpy.logging.get_logger(name).fatal(str(exc))
+            code = 1
+        else:
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
