@@ -7,6 +7,7 @@ its time, and kills the process groups at the end (Loop.stop / NodeProcess.stop)
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 
@@ -15,7 +16,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from ros_helpers import Peer, ros_env
+from ros_helpers import NodeProcess, Peer, ros_env
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import Loop, loop_commands
 from tyre_soil_ros.core.params import FEDA
@@ -315,3 +316,22 @@ def test_two_machines_over_veth_close_the_loop(two_machines, tmp_path):
     counts = dict(line.split() for line in out.stdout.split('\n') if line.strip())
     assert int(counts[itf.FORCE_COMMAND[0]]) > 100, out.stdout
     assert int(counts[itf.ESTIMATE_STIFFNESS[0]]) > 100, out.stdout
+
+
+def test_bringup_runs_the_loop_and_stops_cleanly_on_ctrl_c(domain_id, tmp_path):
+    """The bringup executable starts the three nodes; SIGINT stops them all, exit status 0."""
+    proc = NodeProcess('bringup', ['--soil', 'paper_dense_sand', '--plant', 'paper',
+                                   '--actuation', 'force', '--namespace', '/wheel_rl'],
+                       domain_id=domain_id, log_path=str(tmp_path / 'bringup.log'))
+    with Peer(domain_id) as peer:
+        force = peer.collect('/wheel_rl/' + itf.FORCE_COMMAND[0], *itf.FORCE_COMMAND[1:])
+        proc.start()
+        try:
+            assert peer.spin_until(lambda: len(force) > 50, 60), 'no commands from the loop'
+            os.killpg(proc.proc.pid, signal.SIGINT)
+            code = proc.proc.wait(20)
+        finally:
+            proc.stop()
+    assert code == 0
+    out = (tmp_path / 'bringup.log').read_text()
+    assert 'bringup: stopped (controller: 0, estimator: 0, simulator: 0)' in out
