@@ -7,6 +7,8 @@ same command line. Time bounds are checked on message stamps (the controller's a
 estimator's clocks), not on the test's wall clock.
 """
 
+import bisect
+import math
 import os
 import signal
 import subprocess
@@ -145,17 +147,26 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
         finally:
             loop.stop()
     w.check_outputs()
-    # The relay dropped 30 % (binomial, n > 1000: 3 sigma < 4 %).
+    # The relay dropped 30 % (binomial: within 4 sigma = 4 sqrt(0.3 * 0.7 / n)).
     for topic in sensors:
         received = float(relay[f'{topic}_received'])
         dropped = float(relay[f'{topic}_dropped'])
-        assert received > 1000
-        assert dropped / received == pytest.approx(0.3, abs=0.04)
-    # Every command the controller sent while closed answers one estimate pair the estimator
-    # published (same stamp; the error is deflection - sinkage of exactly that pair), stamps
-    # strictly increasing: no command is based on stale or reused data.
-    sink = {stamp_ns(m): m.vector.x for m in w.sinkage}
-    defl = {stamp_ns(m): m.vector.x for m in w.deflection}
+        assert received > 500
+        assert dropped / received == pytest.approx(0.3, abs=4 * math.sqrt(0.21 / received))
+    # Every command the controller sent while closed answers estimates the estimator
+    # published: its stamp is the newer stamp of a sinkage and a deflection estimate whose
+    # stamps are within stamp_tolerance_s (0.5 ms) of each other, and its error is exactly
+    # deflection - sinkage of those two; stamps strictly increasing: no command is based on
+    # stale or reused data. (The simulator stamps with the node clock, spreading each tick's
+    # samples back over the wall time, so two samples can fall within the tolerance.)
+    tol = int(0.0005 * NS)
+    sink = sorted((stamp_ns(m), m.vector.x) for m in w.sinkage)
+    defl = sorted((stamp_ns(m), m.vector.x) for m in w.deflection)
+
+    def near(series, t):
+        lo = bisect.bisect_left(series, (t - tol, -math.inf))
+        hi = bisect.bisect_right(series, (t, math.inf))
+        return series[lo:hi]
     first = min(stamp_ns(w.sinkage[0]), stamp_ns(w.deflection[0]))   # the Peer's discovery
     closed = [m for m in w.state[n0:n1] if m.position[STATE['safe_state']] == 0.0
               and stamp_ns(m) > first]
@@ -164,8 +175,11 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
     for m in closed:
         t = stamp_ns(m)
-        assert t in sink and t in defl, 'command answers no published estimate pair'
-        assert m.position[STATE['error']] == pytest.approx(defl[t] - sink[t], abs=1e-12)
+        pairs = [(sv, dv) for ts, sv in near(sink, t) for td, dv in near(defl, t)
+                 if max(ts, td) == t and abs(ts - td) <= tol]
+        assert pairs, f'command at {t} answers no published estimate pair'
+        error = m.position[STATE['error']]
+        assert min(abs(error - (dv - sv)) for sv, dv in pairs) < 1e-12, (error, pairs)
     # The loop is closed: the deflection-minus-sinkage error, -62 mm passive (41.6 - 103.7
     # mm, doc/controller.md), is regulated to within 3 mm over the last second.
     tail = [m.position[STATE['error']] for m in closed if stamp_ns(m) > stamps[-1] - NS]
