@@ -149,6 +149,7 @@ def build_parser():
     p.add_argument('--actuation', default='pressure', choices=('force', 'pressure'))
     p.add_argument('--scenario', default='rough', choices=('constant', 'step', 'ramp', 'rough'),
                    help='wheel load (rough: the estimator and controller never settle)')
+    p.add_argument('--result', default='soak', help='bench/results/<RESULT>.json')
     p.add_argument('--domain', type=int, default=int(os.environ.get('SOAK_DOMAIN_ID', '95')),
                    help='ROS_DOMAIN_ID of the closed-loop run')
     return p
@@ -181,7 +182,7 @@ def main(argv=None):
                           f'|slope| <= {args.flat_mb_per_hour:g} MB/h'))
     flat = all(r['flat'] for r in loop_rows)
     ok = failures == 0 and not dead and flat
-    path = write_result('soak', loop_rows, suite=suite, dead=dead, args=vars(args),
+    path = write_result(args.result, loop_rows, suite=suite, dead=dead, args=vars(args),
                         samples={n: s for n, s in samples.items()}, ok=ok,
                         machine_at_end=machine_info())
     print(f'\nsoak: {"PASS" if ok else "FAIL"} (results in {os.path.relpath(path, REPO)})')
