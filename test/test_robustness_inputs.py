@@ -483,3 +483,44 @@ def test_helpers_detect_non_finite():
     msg = conv.make_joint_state(conv.ns_to_stamp(1), ['a'], [0.0], [math.nan])
     assert not all_finite([msg])[0]
     assert all_finite([conv.make_force(conv.ns_to_stamp(1), 'w', 1.0)])[0]
+
+
+@pytest.mark.xfail(strict=True, reason='estimator_node.py _handle_position stores the NaN '
+                   'innovation and NIS of a rejected (impossible) or 1-D (no velocity) update '
+                   'in _last_innovation and publish_estimates sends them on '
+                   'estimate/innovation: a non-finite output')
+@pytest.mark.parametrize('case', ['impossible_deflection', 'no_velocity'])
+def test_estimate_innovation_is_never_non_finite(case, domain_id, tmp_path):
+    """The estimator alone on a synthetic static stream (Zw 0.1454 m, deflection 0.0417 m);
+    one stamp carries an impossible deflection or position-only measurements."""
+    with Peer(domain_id) as peer, \
+            NodeProcess('estimator', [], domain_id, log_path=tmp_path / 'est.log') as est:
+        innovation = peer.collect(*itf.ESTIMATE_INNOVATION)
+        pubs = publishers(peer, {'wheel': itf.WHEEL_SENSOR, 'deflection': itf.DEFLECTION_SENSOR,
+                                 'load': itf.LOAD_SENSOR})
+        wait_matched(peer, pubs)
+
+        def send(wheel=(0.1454, 0.0), defl=(0.0417, 0.0)):
+            stamp = conv.ns_to_stamp(now_ns(peer))
+            pubs['load'].publish(conv.make_force(stamp, 'wheel', 16_929.0))
+            pubs['wheel'].publish(joint(stamp, ['wheel'], [wheel[0]], list(wheel[1:])))
+            pubs['deflection'].publish(joint(stamp, ['tyre_deflection'], [defl[0]],
+                                             list(defl[1:])))
+            peer.spin_for(0.005)
+        for _ in range(100):
+            send()
+        assert peer.spin_until(lambda: len(innovation) > 50, 10.0)
+        peer.spin_for(0.1)
+        clean = list(innovation)
+        if case == 'impossible_deflection':
+            send(defl=(5.0, 0.0))
+        else:
+            for _ in range(5):
+                send(wheel=(0.1454,), defl=(0.0417,))
+        for _ in range(20):
+            send()
+        peer.spin_for(0.5)
+        assert est.alive()
+    assert all_finite(clean)[0], 'already non-finite before the injection'
+    ok, bad = all_finite(innovation)
+    assert ok, f'non-finite estimate/innovation: {bad}'
