@@ -187,7 +187,9 @@ class EstimatorNode(Node):
         self.overruns = 0
         self.callback_us = deque(maxlen=2000)
         self.predict_only_steps = 0
-        self._last_innovation = {s: ([math.nan, math.nan], math.nan) for s in POSITION_SENSORS}
+        # Latest (position, velocity) innovation and NIS per sensor; 0 until the first update
+        # and for a velocity that was not measured (outputs are never non-finite).
+        self._last_innovation = {s: ([0.0, 0.0], 0.0) for s in POSITION_SENSORS}
 
         def pub(spec):
             return self.create_publisher(spec[1], spec[0], spec[2])
@@ -392,8 +394,13 @@ class EstimatorNode(Node):
         if not result.accepted and result.reason in ('gated', 'non_finite', 'impossible',
                                                      'wrong_length'):
             self.rejections[sensor][result.reason] += 1
-        self._last_innovation[sensor] = (list(result.innovation) + [math.nan] * (
-            2 - len(result.innovation)), result.nis)
+        if result.accepted or result.reason == 'gated':
+            # A rejected (non-finite, impossible) measurement has no meaningful innovation:
+            # the last one stays.
+            innov = [float(v) if math.isfinite(v) else 0.0 for v in result.innovation][:2]
+            innov += [0.0] * (2 - len(innov))
+            nis = float(result.nis) if math.isfinite(result.nis) else 0.0
+            self._last_innovation[sensor] = (innov, nis)
         self._reported[sensor] = t
         self._rx_ns[sensor] = self.now_ns()
         if self._all_reported(t):

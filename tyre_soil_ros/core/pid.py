@@ -431,8 +431,13 @@ class SinkageController:
         self.pressure.value = config.mapping.ctis.clamp(self.pressure.value)
 
     def update(self, sinkage_m, deflection_m, load_n, dt, feedforward=0.0):
-        """One step; returns the :class:`Command`."""
+        """One step; returns the :class:`Command`.
+
+        Every input is checked before any state changes: a refused update leaves the PID and
+        the pressure setpoint exactly as they were.
+        """
         cfg = self.config
+        check('SinkageController', 'load_n', load_n, 0.0, None)
         setpoint, measurement = error_inputs(cfg.mode, sinkage_m, deflection_m,
                                              cfg.target_sinkage_m)
         limits = cfg.mapping.force_limits(load_n) if cfg.actuation == 'pressure' else None
