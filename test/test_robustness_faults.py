@@ -442,3 +442,27 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
     first = w.pressure[n_restart].fluid_pressure
     assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, ' \
         f'tyre held at {held / 1e3:.1f} kPa'
+
+
+def test_fault_process_is_seeded_and_has_the_set_fractions():
+    """The relay's decisions (ROS-free): reproducible per seed, fractions as set."""
+    from tyre_soil_ros.tools.fault_relay import FaultProcess, topic_spec
+    n = 20_000
+    runs = []
+    for _ in range(2):
+        f = FaultProcess([7, 0])
+        runs.append([f.decide(0.3, 0.1, 0.05, 0.01) for _ in range(n)])
+    assert runs[0] == runs[1]
+    copies = np.array([c for c, _, _ in runs[0]])
+    holds = np.array([h for _, h, _ in runs[0]])
+    jitter = np.array([j for c, _, j in runs[0] if c])
+    for observed, p in ((np.mean(copies == 0), 0.3), (np.mean(copies == 2), 0.7 * 0.1),
+                        (np.mean(holds), 0.7 * 0.05)):
+        assert observed == pytest.approx(p, abs=4 * math.sqrt(p * (1 - p) / n))
+    assert 0.0 <= jitter.min() and jitter.max() <= 0.01
+    assert f.received == n and f.dropped == int(np.sum(copies == 0))
+    assert runs[0] != [FaultProcess([8, 0]).decide(0.3, 0.1, 0.05, 0.01) for _ in range(n)]
+    assert topic_spec('sensors/wheel') == itf.WHEEL_SENSOR
+    assert topic_spec('chatter:std_msgs/msg/String')[2] == itf.RELIABLE
+    with pytest.raises(ValueError, match='not in tyre_soil_ros.interfaces'):
+        topic_spec('chatter')
