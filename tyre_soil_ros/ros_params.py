@@ -10,6 +10,7 @@ parameter and the bound if anything is wrong, and applies accepted values in an
 ``add_post_set_parameters_callback``. A rejected request changes nothing.
 """
 
+import array
 from dataclasses import dataclass
 import math
 
@@ -36,7 +37,11 @@ class Param:
         text = self.description + (f' [{self.unit}]' if self.unit else '')
         if self.choices:
             text += ' (one of: ' + ', '.join(map(str, self.choices)) + ')'
-        desc = ParameterDescriptor(description=text, read_only=self.read_only)
+        # dynamic_typing: the type is checked by :meth:`check`, whose reason names the
+        # parameter (rclpy's own "Wrong parameter type" and "Static parameter cannot be
+        # undeclared" do not). rclpy refuses it for parameters declared by type alone.
+        desc = ParameterDescriptor(description=text, read_only=self.read_only,
+                                   dynamic_typing=not isinstance(self.default, Parameter.Type))
         if isinstance(self.default, float) and (self.low is not None or self.high is not None):
             desc.floating_point_range = [FloatingPointRange(
                 from_value=float(-1e308 if self.low is None else self.low),
@@ -48,8 +53,25 @@ class Param:
                 to_value=int(2**62 if self.high is None else self.high), step=1)]
         return desc
 
+    def expected_type(self):
+        """(python type, name) the value must have: that of the default."""
+        d = self.default
+        if isinstance(d, Parameter.Type):
+            return list, {Parameter.Type.STRING_ARRAY: 'list of strings',
+                          Parameter.Type.DOUBLE_ARRAY: 'list of doubles',
+                          Parameter.Type.INTEGER_ARRAY: 'list of integers'}.get(d, 'list')
+        return type(d), {bool: 'bool', int: 'integer', float: 'double', str: 'string',
+                         list: 'list'}.get(type(d), type(d).__name__)
+
     def check(self, value):
         """Return None if ``value`` is acceptable, else a reason naming the bound."""
+        kind, name = self.expected_type()
+        if value is None and isinstance(self.default, Parameter.Type):
+            return None                      # declared by type, not yet set
+        if type(value) is not kind and not (
+                kind is list and isinstance(value, (list, tuple, array.array))):
+            return (f'{self.name} = {value!r} has the wrong type '
+                    f'({type(value).__name__}); expected a {name}')
         if isinstance(value, float) and not math.isfinite(value):
             return f'{self.name} = {value} is not finite'
         if isinstance(value, (int, float)) and not isinstance(value, bool):
