@@ -113,11 +113,8 @@ def test_controller_refuses_non_finite_inputs_without_changing_its_state(bad, wh
     refuses_without_change(bad, where)
 
 
-@pytest.mark.xfail(strict=True, reason='core/pid.py SinkageController.update: with pressure '
-                   'actuation a non-finite load_n gives NaN force limits, Pid.update integrates '
-                   'and moves its output, and only then PressureMapping.pressure_kpa raises: '
-                   'the PID state changed for a command that was never issued (the node '
-                   'filters non-finite loads, so only the core is affected)')
+# Found by this file: SinkageController.update used to move the PID before the mapping
+# raised on a non-finite load (fixed in c341f89).
 @pytest.mark.parametrize('bad', [math.nan, math.inf])
 def test_controller_refuses_a_non_finite_load_without_changing_its_state(bad):
     refuses_without_change(bad, 'load')

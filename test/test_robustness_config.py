@@ -61,8 +61,8 @@ def undeclare(name):
 
 # (parameters, words the reason must contain). Every row is one class of invalid value.
 SIMULATOR_CASES = [
-    ('wrong type', [Parameter('load_n', value='heavy')], ['type']),
-    ('integer for a double', [Parameter('load_n', value=5)], ['type']),
+    ('wrong type', [Parameter('load_n', value='heavy')], ['load_n', 'type']),
+    ('integer for a double', [Parameter('load_n', value=5)], ['load_n', 'type']),
     ('NaN', [Parameter('load_n', value=NAN)], ['load_n']),
     ('+inf', [Parameter('real_time_factor', value=INF)], ['real_time_factor']),
     ('below minimum', [Parameter('command_timeout_s', value=0.0)],
@@ -82,15 +82,15 @@ SIMULATOR_CASES = [
      ['wheel_rate_hz', '1000']),
     ('read-only', [Parameter('internal_step_s', value=0.002)], ['internal_step_s', 'read-only']),
     ('undeclared', [Parameter('no_such_parameter', value=1.0)], ['undeclared']),
-    ('deletion', [undeclare('load_n')], ['undeclared']),
+    ('deletion', [undeclare('load_n')], ['load_n', 'undeclared']),
 ]
 SIMULATOR_WATCH = ['load_n', 'real_time_factor', 'command_timeout_s', 'ctis_min_kpa',
                    'ctis_max_kpa', 'nominal_pressure_kpa', 'soil_profile', 'load_scenario',
                    'terrain_sequence', 'wheel_rate_hz', 'internal_step_s']
 
 ESTIMATOR_CASES = [
-    ('wrong type', [Parameter('gate_chi2', value='high')], ['type']),
-    ('bool for a double', [Parameter('accel_noise', value=True)], ['type']),
+    ('wrong type', [Parameter('gate_chi2', value='high')], ['gate_chi2', 'type']),
+    ('bool for a double', [Parameter('accel_noise', value=True)], ['accel_noise', 'type']),
     ('NaN', [Parameter('accel_noise', value=NAN)], ['accel_noise']),
     ('-inf', [Parameter('stiffness_walk', value=-INF)], ['stiffness_walk']),
     ('below minimum', [Parameter('gate_chi2', value=0.5)], ['gate_chi2', '1']),
@@ -105,15 +105,15 @@ ESTIMATOR_CASES = [
     ('read-only file', [Parameter('soil_profile_file', value='/nonexistent.yaml')],
      ['soil_profile_file', 'read-only']),
     ('undeclared', [Parameter('no_such_parameter', value=1.0)], ['undeclared']),
-    ('deletion', [undeclare('gate_chi2')], ['undeclared']),
+    ('deletion', [undeclare('gate_chi2')], ['gate_chi2', 'undeclared']),
 ]
 ESTIMATOR_WATCH = ['gate_chi2', 'accel_noise', 'stiffness_walk', 'nis_alpha', 'nis_window',
                    'sensor_timeout_s', 'invalid_after_s', 'nominal_profile', 'tyre',
                    'soil_profile_file']
 
 CONTROLLER_CASES = [
-    ('wrong type', [Parameter('kp', value='fast')], ['type']),
-    ('string for a bool', [Parameter('automatic', value='yes')], ['type']),
+    ('wrong type', [Parameter('kp', value='fast')], ['kp', 'type']),
+    ('string for a bool', [Parameter('automatic', value='yes')], ['automatic', 'type']),
     ('NaN', [Parameter('ki', value=NAN)], ['ki']),
     ('+inf', [Parameter('kd', value=INF)], ['kd']),
     ('below minimum', [Parameter('kp', value=-5.0)], ['kp', '0']),
@@ -126,7 +126,7 @@ CONTROLLER_CASES = [
     ('read-only', [Parameter('watchdog_period_s', value=0.01)],
      ['watchdog_period_s', 'read-only']),
     ('undeclared', [Parameter('no_such_parameter', value=1.0)], ['undeclared']),
-    ('deletion', [undeclare('kp')], ['undeclared']),
+    ('deletion', [undeclare('kp')], ['kp', 'undeclared']),
 ]
 CONTROLLER_WATCH = ['kp', 'ki', 'kd', 'automatic', 'force_max_n', 'ctis_min_kpa',
                     'ctis_max_kpa', 'anti_windup', 'mode', 'watchdog_period_s']
@@ -189,11 +189,9 @@ def test_invalid_parameters_are_rejected_and_change_nothing(node, domain_id, tmp
     print(f'{node}: ' + '; '.join(f'{k}: {v}' for k, v in reasons.items()))
 
 
-@pytest.mark.xfail(strict=True, reason='ros_params.py declares every parameter with '
-                   'dynamic_typing=False, so rclpy rejects a wrong type ("Wrong parameter '
-                   'type, expected Type.DOUBLE got Type.STRING") and a deletion ("Static '
-                   'parameter cannot be undeclared") before ParameterSet sees the request, '
-                   'with reasons that do not name the parameter')
+# Found by this test: with dynamic_typing=False rclpy rejected wrong types and deletions
+# before ParameterSet, with reasons that did not name the parameter (ros_params.py now
+# declares dynamic typing and checks the type itself).
 def test_type_and_deletion_rejections_name_the_parameter(domain_id, tmp_path):
     with Peer(domain_id) as peer, \
             NodeProcess('controller', [], domain_id, log_path=tmp_path / 'ctl.log'):

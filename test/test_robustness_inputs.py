@@ -485,10 +485,8 @@ def test_helpers_detect_non_finite():
     assert all_finite([conv.make_force(conv.ns_to_stamp(1), 'w', 1.0)])[0]
 
 
-@pytest.mark.xfail(strict=True, reason='estimator_node.py _handle_position stores the NaN '
-                   'innovation and NIS of a rejected (impossible) or 1-D (no velocity) update '
-                   'in _last_innovation and publish_estimates sends them on '
-                   'estimate/innovation: a non-finite output')
+# Found by this test: a rejected or position-only update used to put NaN on
+# estimate/innovation (fixed in c341f89).
 @pytest.mark.parametrize('case', ['impossible_deflection', 'no_velocity'])
 def test_estimate_innovation_is_never_non_finite(case, domain_id, tmp_path):
     """The estimator alone on a synthetic static stream (Zw 0.1454 m, deflection 0.0417 m);
