@@ -301,6 +301,16 @@ def steps_across(state, start, pressure_rate=PRESSURE_RATE_KPA_S):
     return worst
 
 
+def assert_closed_within(state, t_restart_ns, node, limit_s=5.0):
+    """The first closed-loop command after a restart is stamped within ``limit_s`` of it
+    (the restart includes the interpreter start-up of the node: ~1.5 s of CPU here)."""
+    closed = [m for m in state if m.position[STATE['safe_state']] == 0.0]
+    assert closed, f'no closed-loop command after the {node} restart'
+    t = (stamp_ns(closed[0]) - t_restart_ns) / NS
+    print(f'{node} restart -> closed loop: {t:.2f} s')
+    assert t <= limit_s, f'closed {t:.2f} s after the {node} restart'
+
+
 def test_kill_and_restart_the_estimator(domain_id, tmp_path):
     """kill -9 the estimator: the controller holds (safe state, zero force, pressure held)
     within its timeout plus one period; restarted, the loop is closed again within 5 s and
@@ -320,14 +330,14 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
             peer.spin_for(1.0)
             safe_diag = w.diag.fresh(peer, 'controller')
             n_restart = len(w.state)
+            t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'estimator')
-            closed = peer.spin_until(lambda: w.closed(n_restart), 5.0)
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 15.0, 'a closed loop')
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
             peer.spin_for(1.0)
         finally:
             loop.stop()
     w.check_outputs()
-    assert closed, 'the loop did not close within 5 s of the restart'
+    assert_closed_within(w.state[n_restart:], t_restart, 'estimator')
     last = max(i for i in range(n_kill) if w.state[i].position[STATE['safe_state']] == 0.0)
     # Hold: first safe message within timeout + period (+30 ms jitter) of the last answer.
     first_safe = next(i for i in range(last, len(w.state))
@@ -358,13 +368,13 @@ def test_kill_and_restart_the_simulator(domain_id, tmp_path):
             peer.spin_for(0.5)
             safe_diag = w.diag.fresh(peer, 'controller')
             n_restart = len(w.state)
+            t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'simulator')
-            closed = peer.spin_until(lambda: w.closed(n_restart), 5.0)
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 15.0, 'a closed loop')
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
         finally:
             loop.stop()
     w.check_outputs()
-    assert closed, 'the loop did not close within 5 s of the restart'
+    assert_closed_within(w.state[n_restart:], t_restart, 'simulator')
     assert safe_diag['safe_state'] == 'True'
     assert safe_diag['safe_reason'] in ('flagged_invalid', 'stale_estimate')
     held = [m for m in w.state[:n_restart] if m.position[STATE['safe_state']] == 1.0]
@@ -388,14 +398,13 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller')
-            closed = peer.spin_until(lambda: w.closed(n_restart), 5.0)
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 15.0, 'a closed loop')
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
             peer.spin_for(0.5)
             sim_after = w.diag.fresh(peer, 'simulator')
         finally:
             loop.stop()
     w.check_outputs()
-    assert closed, 'the loop did not close within 5 s of the restart'
+    assert_closed_within(w.state[n_restart:], t_restart, 'controller')
     assert sim_diag['_level'] == 1 and 'timed out' in sim_diag['_message']
     assert float(sim_diag['force_command_timeouts']) >= 1
     assert sim_after['force_command_watchdog'] == 'ok'
@@ -411,9 +420,8 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
         assert abs(b.position[out] - a.position[out]) <= FORCE_RATE_N_S * dt + 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason='controller_node.py: a restarted controller holds '
-                   'nominal_pressure_kpa (276 kPa), not the tyre pressure the plant holds; '
-                   'with pressure actuation its first command jumps (see doc/robustness.md)')
+# Found by this test: a restarted controller used to hold nominal_pressure_kpa (276 kPa)
+# instead of the pressure the tyre had, a 153 kPa step with pressure actuation.
 def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_path):
     """Pressure actuation: after a kill -9 of the controller the simulator holds the tyre
     pressure where it was; the restarted controller's first pressure command should continue
