@@ -43,6 +43,15 @@ class Harness:
             p.get_subscription_count() > 0 for p in self.pub.values()) and
             n.count_publishers(itf.FORCE_COMMAND[0]) > 0, 10.0), 'discovery timed out'
         self.set_clock(T0)
+        if overrides.get('actuation') == 'pressure':
+            # Pressure actuation closes the loop only once the tyre pressure is known.
+            tyre = n.create_publisher(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0],
+                                      itf.PRESSURE_SENSOR[2])
+            for _ in range(100):
+                tyre.publish(conv.make_pressure(conv.ns_to_stamp(T0), 'wheel', 276e3))
+                if self.spin_until(lambda: self.node.pressure_known, 0.1):
+                    break
+            assert self.node.pressure_known, 'tyre pressure not received'
 
     def spin_until(self, predicate, timeout):
         deadline = time.monotonic() + timeout
@@ -103,12 +112,24 @@ GAINS = {'kp': 1e5, 'ki': 1e6, 'kd': 0.0, 'watchdog_period_s': 0.05,
 @pytest.mark.parametrize('harness', [GAINS], indirect=True)
 def test_commands_answer_estimates_with_their_stamp(harness):
     h = harness
-    # Start-up: no estimate -> safe state; the watchdog publishes the hold.
+    # Start-up: no estimate -> safe state; the watchdog publishes the hold: zero force, and
+    # no pressure command until the tyre pressure is known (a blind nominal would be a jump).
     h.set_clock(T0 + 60_000_000)
     assert h.spin_until(lambda: h.state and h.state[-1].position[STATE['safe_state']] == 1.0,
                         5.0)
-    assert h.pressure[-1].fluid_pressure == pytest.approx(276e3)
+    assert not h.pressure
     assert h.force[-1].wrench.force.z == 0.0
+    # A measured tyre pressure becomes the held one (test/test_robustness_faults.py checks a
+    # pressure other than the nominal after a controller restart).
+    tyre = h.peer.node.create_publisher(*itf.PRESSURE_SENSOR[1::-1], itf.PRESSURE_SENSOR[2])
+    assert h.spin_until(lambda: tyre.get_subscription_count() > 0, 10.0)
+    for _ in range(50):      # best effort: re-sent until the node has it
+        tyre.publish(conv.make_pressure(conv.ns_to_stamp(T0 + 60_000_000), 'wheel', 276e3))
+        if h.spin_until(lambda: h.node.pressure_known, 0.1):
+            break
+    assert h.node.pressure_known, h.node.rejections
+    h.set_clock(T0 + 100_000_000)   # the next watchdog tick (period 50 ms)
+    assert h.spin_until(lambda: h.pressure and h.pressure[-1].fluid_pressure == 276e3, 5.0)
     sink, defl = 0.10, 0.04
     e = defl - sink                                       # deflection mode: e = delta - Zs
     stamps = [T0 + 100_000_000 + k * 10_000_000 for k in range(3)]

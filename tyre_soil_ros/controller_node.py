@@ -44,7 +44,8 @@ NS = 1_000_000_000
 #: Reasons an estimate is rejected or puts the node in its safe state (diagnostic counters).
 REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_stamp',
            'flagged_invalid', 'out_of_range', 'stamp_not_increasing', 'load_non_finite',
-           'load_out_of_range')
+           'load_out_of_range', 'pressure_unknown', 'pressure_non_finite',
+           'pressure_out_of_range')
 
 # Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
 # (doc/controller.md gives the run and its margins).
@@ -149,6 +150,9 @@ class ControllerNode(Node):
         self._frame = v['frame_id']
         self.last_force = 0.0
         self.last_pressure_kpa = self.ctrl.pressure.value
+        # No pressure command is published until the tyre's pressure is known (measured, or
+        # a valid estimate answered): a blind nominal setpoint would be a jump.
+        self.pressure_known = False
 
         def pub(spec):
             return self.create_publisher(spec[1], spec[0], spec[2])
@@ -162,6 +166,10 @@ class ControllerNode(Node):
                                      lambda msg, key=key: self.on_estimate(key, msg), spec[2])
         self.create_subscription(itf.LOAD_SENSOR[1], itf.LOAD_SENSOR[0], self.on_load,
                                  itf.LOAD_SENSOR[2])
+        # Until the first valid estimate the held pressure is the tyre's measured one, so a
+        # (re)started controller holds what the tyre has instead of jumping to the nominal.
+        self.create_subscription(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0],
+                                 self.on_pressure, itf.PRESSURE_SENSOR[2])
         self._watchdog = self.create_timer(v['watchdog_period_s'], self.on_watchdog)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(v['diagnostics_period_s'],
@@ -194,6 +202,24 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds
 
     # -- inputs ---------------------------------------------------------------------------
+    def on_pressure(self, msg):
+        """Measured tyre pressure: adopted as the held pressure before any valid estimate
+        (with pressure actuation the loop does not close before it is known)."""
+        if self._last_valid_ns is not None:
+            return
+        try:
+            kpa = conv.read_pressure(msg) / 1e3
+        except conv.MessageError as exc:
+            self._reject('pressure_' + exc.reason, str(exc))
+            return
+        if not 0.0 < kpa < 2000.0:
+            self._reject('pressure_out_of_range', f'tyre pressure {kpa:g} kPa')
+            return
+        held = self.ctrl.config.mapping.ctis.clamp(kpa)
+        self.ctrl.pressure.value = held
+        self.last_pressure_kpa = held
+        self.pressure_known = True
+
     def _reject(self, reason, text):
         self.rejections[reason] = self.rejections.get(reason, 0) + 1
         self.last_rejection = f'{reason}: {text}'
@@ -254,6 +280,13 @@ class ControllerNode(Node):
                 self._reject('stamp_not_increasing', 'estimate stamp older than the last one '
                              'answered')
             return
+        if not self.pressure_known:
+            if v['actuation'] == 'pressure':
+                # The setpoint must continue from the tyre's pressure: stay safe until
+                # sensors/tyre_pressure has said what it is.
+                self._reject('pressure_unknown', 'no tyre pressure measured yet')
+                return
+            self.pressure_known = True
         timeout_ns = int(v['estimate_timeout_s'] * NS)
         if self._answered_ns is None or stamp_ns - self._answered_ns > timeout_ns:
             dt = v['watchdog_period_s']   # first step (or after a gap): no history to use
@@ -304,7 +337,8 @@ class ControllerNode(Node):
         self.last_force = float(force_n)
         self.last_pressure_kpa = float(pressure_kpa)
         self._pub_force.publish(conv.make_force(stamp, frame, force_n))
-        self._pub_pressure.publish(conv.make_pressure(stamp, frame, pressure_kpa * 1e3))
+        if self.pressure_known:
+            self._pub_pressure.publish(conv.make_pressure(stamp, frame, pressure_kpa * 1e3))
         t = self.ctrl.pid.terms
         safe = self.safe
         values = [t.error, 0.0 if safe else t.p, 0.0 if safe else t.i,
