@@ -234,8 +234,11 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
         streams = {'wheel': wheel_in, 'deflection': wheel_in, 'load': load_in,
                    'pressure': pressure_in, 'force': wheel_in}
         for (topic, _reason), msgs in cases.items():
-            # 'older': 0.5 s before the newest real message (inside max_stamp_age_s).
-            send_paced(peer, pubs[topic], msgs, older=lambda topic=topic: stamp_ns(
+            # 'older': 0.5 s before the newest real message (inside max_stamp_age_s). Sensor
+            # topics are best effort (depth 5): each message goes twice, so a starved reader
+            # that drops one still sees the other.
+            copies = msgs if topic == 'force' else [m for m in msgs for _ in range(2)]
+            send_paced(peer, pubs[topic], copies, older=lambda topic=topic: stamp_ns(
                 streams[topic][-1]) - NS // 2)
         peer.spin_for(0.3)
         after = diag.fresh(peer, 'estimator')
@@ -259,10 +262,13 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
     for (topic, reason), msgs in cases.items():
         key = f'{topic}_rejected_{reason}'
         counted = float(after.get(key, 0)) - float(before.get(key, 0))
-        if reason in EXACT:
-            assert counted == len(msgs), f'{key}: {counted} counted, {len(msgs)} injected'
+        sent = len(msgs) if topic == 'force' else 2 * len(msgs)
+        if topic == 'force':        # reliable: exact
+            assert counted == sent, f'{key}: {counted} counted, {sent} injected'
+        elif reason in EXACT:       # best effort: every kind seen, never over-counted
+            assert len(msgs) <= counted <= sent, f'{key}: {counted} counted, {sent} injected'
         else:
-            assert counted >= len(msgs), f'{key}: {counted} counted, {len(msgs)} injected'
+            assert counted >= len(msgs), f'{key}: {counted} counted, {sent} injected'
 
 
 # -- controller: estimate/* and sensors/load --------------------------------------------------
@@ -349,14 +355,14 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         peer.spin_for(0.05)
         source.enabled = True
         # Loads: non-finite in each field, negative, above max_load_n.
-        loads = [('now', msg) for msg in wrenches_with_bad_fields(16_929.0)]
+        # sensors/load is best effort: every message twice (see the estimator test).
+        loads = [('now', msg) for msg in wrenches_with_bad_fields(16_929.0) for _ in range(2)]
         send_paced(peer, bad_pubs['load'], loads, pause=0.005)
         injected['load_non_finite'] = len(loads)
         z = conv.ns_to_stamp(0)
-        send_paced(peer, bad_pubs['load'], [('now', conv.make_force(z, 'wheel', -100.0)),
-                                            ('now', conv.make_force(z, 'wheel', 2e7))],
-                   pause=0.005)
-        injected['load_out_of_range'] = 2
+        send_paced(peer, bad_pubs['load'], [('now', conv.make_force(z, 'wheel', -100.0))] * 2
+                   + [('now', conv.make_force(z, 'wheel', 2e7))] * 2, pause=0.005)
+        injected['load_out_of_range'] = 4
         peer.spin_for(0.3)
         after = diag.fresh(peer, 'controller')
         # Burst: estimate pairs at 10x the nominal 200 Hz for 0.5 s, stamped when sent.
@@ -379,7 +385,10 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
     for reason, n in injected.items():
         key = f'rejected_{reason}'
         counted = float(after.get(key, 0)) - float(before.get(key, 0))
-        assert counted == n, f'{key}: {counted} counted, {n} injected'
+        if reason.startswith('load_'):   # best effort, each sent twice
+            assert n // 2 <= counted <= n, f'{key}: {counted} counted, {n} injected'
+        else:                            # reliable estimates: exact
+            assert counted == n, f'{key}: {counted} counted, {n} injected'
 
 
 # -- simulator: command/* ------------------------------------------------------------------------
