@@ -531,3 +531,70 @@ def test_estimate_innovation_is_never_non_finite(case, domain_id, tmp_path):
     assert all_finite(clean)[0], 'already non-finite before the injection'
     ok, bad = all_finite(innovation)
     assert ok, f'non-finite estimate/innovation: {bad}'
+
+
+def held_pressure(state):
+    return state[-1].position[STATE['pressure_setpoint']] if state else None
+
+
+def pressure_rig(peer, tmp_path, domain_id):
+    """The real controller (pressure actuation, no estimates yet) and a pressure publisher;
+    the held pressure is adopted from sensors/tyre_pressure (shown in controller/state)."""
+    ctl = NodeProcess('controller', ['--ros-args', '-p', 'actuation:=pressure'], domain_id,
+                      log_path=tmp_path / 'ctl.log').start()
+    state = peer.collect(*itf.CONTROLLER_STATE)
+    pub = publishers(peer, {'pressure': itf.PRESSURE_SENSOR})['pressure']
+    wait_matched(peer, {'p': pub})
+    z = conv.ns_to_stamp(0)
+    send_paced(peer, pub, [('now', conv.make_pressure(z, 'wheel', 200e3))] * 2, pause=0.05)
+    assert peer.spin_until(lambda: held_pressure(state) == 200e3, 10.0), held_pressure(state)
+    return ctl, state, pub
+
+
+def test_controller_rejects_bad_tyre_pressure_before_its_first_estimate(domain_id, tmp_path):
+    """The controller's sensors/tyre_pressure input (used until the first valid estimate):
+    non-finite and impossible pressures are counted and leave the held pressure alone."""
+    with Peer(domain_id) as peer:
+        diag = Diagnostics(peer)
+        ctl, state, pub = pressure_rig(peer, tmp_path, domain_id)
+        try:
+            before = diag.fresh(peer, 'controller')
+            z = conv.ns_to_stamp(0)
+            bad = {'pressure_non_finite': [conv.make_pressure(z, 'wheel', v)
+                                           for v in BAD_FLOATS]
+                   + [conv.make_pressure(z, 'wheel', 2e5, v) for v in BAD_FLOATS],
+                   'pressure_out_of_range': [conv.make_pressure(z, 'wheel', -1e3),
+                                             conv.make_pressure(z, 'wheel', 5e6)]}
+            for msgs in bad.values():
+                send_paced(peer, pub, [('now', m) for m in msgs for _ in range(2)])
+            peer.spin_for(0.5)
+            after = diag.fresh(peer, 'controller')
+            assert ctl.alive()
+            held = held_pressure(state)
+        finally:
+            ctl.stop()
+    assert held == 200e3
+    ok, msg = all_finite(state)
+    assert ok, msg
+    for reason, msgs in bad.items():
+        counted = float(after.get(f'rejected_{reason}', 0)) - float(
+            before.get(f'rejected_{reason}', 0))
+        assert len(msgs) <= counted <= 2 * len(msgs), (reason, counted)
+
+
+@pytest.mark.xfail(strict=True, reason='controller_node.py on_pressure (line 205) checks no '
+                   'stamp: a zero-stamped, 5 s stale or 5 s future tyre pressure is adopted as '
+                   'the held pressure')
+@pytest.mark.parametrize('kind', ['zero', 'stale', 'future'])
+def test_controller_ignores_a_badly_stamped_tyre_pressure(kind, domain_id, tmp_path):
+    with Peer(domain_id) as peer:
+        ctl, state, pub = pressure_rig(peer, tmp_path, domain_id)
+        try:
+            z = conv.ns_to_stamp(0)
+            send_paced(peer, pub, [(kind, conv.make_pressure(z, 'wheel', 150e3))] * 2,
+                       pause=0.05)
+            peer.spin_for(0.5)
+            held = held_pressure(state)
+        finally:
+            ctl.stop()
+    assert held == 200e3, f'held pressure {held / 1e3:g} kPa after a {kind} stamp'
