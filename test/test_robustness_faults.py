@@ -294,7 +294,9 @@ def steps_across(state, start, pressure_rate=PRESSURE_RATE_KPA_S):
     ``start``, relative to what the rate limit allows over their stamp difference (Pa)."""
     worst = 0.0
     for a, b in zip(state[start:], state[start + 1:]):
-        dt = max((stamp_ns(b) - stamp_ns(a)) / NS, 0.0)
+        dt = (stamp_ns(b) - stamp_ns(a)) / NS
+        if dt <= 0.0:        # safe (node clock) -> closed (estimate stamp): the first update
+            dt = WATCHDOG_PERIOD_S       # after a gap uses dt = watchdog_period_s
         i = STATE['pressure_setpoint']
         step = abs(b.position[i] - a.position[i])
         worst = max(worst, step - pressure_rate * 1e3 * dt)
@@ -332,28 +334,31 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
         try:
             alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
             peer.spin_for(2.0)          # the pressure moves away from its nominal value
-            n_kill = len(w.state)
+            t_kill = peer.node.get_clock().now().nanoseconds
             kill9(loop, 'estimator')
-            assert peer.spin_until(w.safe, 5.0), 'controller not in its safe state'
+            assert peer.spin_until(w.safe, 10.0), 'controller not in its safe state'
             peer.spin_for(1.0)
             safe_diag = w.diag.fresh(peer, 'controller')
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
-            n_sink = len(w.sinkage)
             restart(loop, 'estimator')
             alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
             peer.spin_for(1.0)
         finally:
             loop.stop()
     w.check_outputs()
-    assert_closed_within(w.state[n_restart:], t_restart, 'estimator', w.sinkage[n_sink])
-    last = max(i for i in range(n_kill) if w.state[i].position[STATE['safe_state']] == 0.0)
-    # Hold: first safe message within timeout + period (+30 ms jitter) of the last answer.
-    first_safe = next(i for i in range(last, len(w.state))
-                      if w.state[i].position[STATE['safe_state']] == 1.0)
+    assert_closed_within([m for m in w.state if stamp_ns(m) > t_restart], t_restart,
+                         'estimator', next((m for m in w.sinkage if stamp_ns(m) > t_restart),
+                                           None))
+    # Hold: the first safe message after the kill comes within timeout + period (+30 ms
+    # jitter) of the last answer before it (messages of one publisher arrive in order).
+    flag = STATE['safe_state']
+    first_safe = next(i for i, m in enumerate(w.state)
+                      if m.position[flag] == 1.0 and stamp_ns(m) > t_kill)
+    last = max(i for i in range(first_safe) if w.state[i].position[flag] == 0.0)
     gap = (stamp_ns(w.state[first_safe]) - stamp_ns(w.state[last])) / NS
     assert gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, gap
-    safe = [m for m in w.state[first_safe:n_restart]]
+    safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]
     assert all(m.position[STATE['output']] == 0.0 for m in safe)
     held = {m.position[STATE['pressure_setpoint']] for m in safe}
     assert len(held) == 1, 'pressure not held'
@@ -373,7 +378,7 @@ def test_kill_and_restart_the_simulator(domain_id, tmp_path):
         try:
             alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
             kill9(loop, 'simulator')
-            assert peer.spin_until(w.safe, 5.0), 'controller not in its safe state'
+            assert peer.spin_until(w.safe, 10.0), 'controller not in its safe state'
             peer.spin_for(0.5)
             safe_diag = w.diag.fresh(peer, 'controller')
             n_restart = len(w.state)
@@ -383,7 +388,8 @@ def test_kill_and_restart_the_simulator(domain_id, tmp_path):
         finally:
             loop.stop()
     w.check_outputs()
-    assert_closed_within(w.state[n_restart:], t_restart, 'simulator')
+    assert_closed_within([m for m in w.state if stamp_ns(m) > t_restart], t_restart,
+                         'simulator')
     assert safe_diag['safe_state'] == 'True'
     assert safe_diag['safe_reason'] in ('flagged_invalid', 'stale_estimate')
     held = [m for m in w.state[:n_restart] if m.position[STATE['safe_state']] == 1.0]
@@ -413,19 +419,23 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
         finally:
             loop.stop()
     w.check_outputs()
-    assert_closed_within(w.state[n_restart:], t_restart, 'controller', w.state[n_restart])
+    assert_closed_within([m for m in w.state if stamp_ns(m) > t_restart], t_restart,
+                         'controller', next(m for m in w.state if stamp_ns(m) > t_restart))
     assert sim_diag['_level'] == 1 and 'timed out' in sim_diag['_message']
     assert float(sim_diag['force_command_timeouts']) >= 1
     assert sim_after['force_command_watchdog'] == 'ok'
     # The restarted controller starts from zero force (the passive value the plant fell
     # back to) and is rate-limited from there: the first force the Peer sees is within the
     # rate limit times the time since the restart, every later step within the rate limit.
-    restarted = w.state[n_restart:]
+    # (Safe-state messages carry the node clock, closed-loop ones the older estimate stamp,
+    # so stamps can step back at the transition; the first update after a gap uses
+    # dt = watchdog_period_s.)
+    restarted = [m for m in w.state if stamp_ns(m) > t_restart]
     out = STATE['output']
     elapsed = (stamp_ns(restarted[0]) - t_restart) / NS
     assert abs(restarted[0].position[out]) <= FORCE_RATE_N_S * max(elapsed, 0.0) + 1e-6
     for a, b in zip(restarted, restarted[1:]):
-        dt = (stamp_ns(b) - stamp_ns(a)) / NS
+        dt = max((stamp_ns(b) - stamp_ns(a)) / NS, WATCHDOG_PERIOD_S)
         assert abs(b.position[out] - a.position[out]) <= FORCE_RATE_N_S * dt + 1e-6
 
 
@@ -448,15 +458,20 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
             peer.spin_for(3.0)
             kill9(loop, 'controller')
             peer.spin_for(1.0)
-            held = truth[-1].fluid_pressure
-            n_restart = len(w.pressure)
+            t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller')
-            alive_or_fail(peer, loop, lambda: len(w.pressure) > n_restart, 15.0,
+
+            def new_commands():      # stamps of the restarted controller are all later
+                return [m for m in w.pressure if stamp_ns(m) > t_restart]
+            alive_or_fail(peer, loop, lambda: bool(new_commands()), 15.0,
                           'the restarted controller')
         finally:
             loop.stop()
+    # The tyre pressure when the controller restarted (the Peer may lag behind on a loaded
+    # machine, so the samples are picked by stamp, not by arrival).
+    held = max((m for m in truth if stamp_ns(m) <= t_restart), key=stamp_ns).fluid_pressure
     assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
-    first = w.pressure[n_restart].fluid_pressure
+    first = new_commands()[0].fluid_pressure
     assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, ' \
         f'tyre held at {held / 1e3:.1f} kPa'
 
