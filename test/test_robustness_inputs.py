@@ -594,9 +594,6 @@ def test_controller_rejects_bad_tyre_pressure_before_its_first_estimate(domain_i
         assert len(msgs) <= counted <= 2 * len(msgs), (reason, counted)
 
 
-@pytest.mark.xfail(strict=True, reason='controller_node.py on_pressure (line 205) checks no '
-                   'stamp: a zero-stamped, 5 s stale or 5 s future tyre pressure is adopted as '
-                   'the held pressure')
 def test_controller_ignores_a_badly_stamped_tyre_pressure(domain_id, tmp_path):
     """Zero, stale (-5 s) and future (+5 s) stamps, one after the other (the good 200 kPa
     re-sent in between): the held pressure stays 200 kPa."""

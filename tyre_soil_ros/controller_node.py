@@ -45,7 +45,8 @@ NS = 1_000_000_000
 REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_stamp',
            'flagged_invalid', 'out_of_range', 'stamp_not_increasing', 'load_non_finite',
            'load_out_of_range', 'pressure_unknown', 'pressure_non_finite',
-           'pressure_out_of_range')
+           'pressure_out_of_range', 'pressure_zero_stamp', 'pressure_future_stamp',
+           'pressure_stale_stamp')
 
 # Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
 # (doc/controller.md gives the run and its margins).
@@ -208,6 +209,8 @@ class ControllerNode(Node):
         if self._last_valid_ns is not None:
             return
         try:
+            conv.check_stamp(msg.header.stamp, self.now_ns(),
+                             int(self.params['load_timeout_s'] * NS))
             kpa = conv.read_pressure(msg) / 1e3
         except conv.MessageError as exc:
             self._reject('pressure_' + exc.reason, str(exc))
