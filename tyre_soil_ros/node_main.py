@@ -63,7 +63,9 @@ def run(node_class, name, args=None, fatal=(ValueError,)):
     code = 0
     try:
         node = node_class()
-        spin(node, node.get_parameter('executor').value, stop)
+        kind = (node.get_parameter('executor').value if node.has_parameter('executor')
+                else 'events')
+        spin(node, kind, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - decided below
