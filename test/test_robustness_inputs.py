@@ -554,12 +554,18 @@ def pressure_rig(peer, tmp_path, domain_id):
     the held pressure is adopted from sensors/tyre_pressure (shown in controller/state)."""
     ctl = NodeProcess('controller', ['--ros-args', '-p', 'actuation:=pressure'], domain_id,
                       log_path=tmp_path / 'ctl.log').start()
-    state = peer.collect(*itf.CONTROLLER_STATE)
-    pub = publishers(peer, {'pressure': itf.PRESSURE_SENSOR})['pressure']
-    wait_matched(peer, {'p': pub})
-    z = conv.ns_to_stamp(0)
-    send_paced(peer, pub, [('now', conv.make_pressure(z, 'wheel', 200e3))] * 2, pause=0.05)
-    assert peer.spin_until(lambda: held_pressure(state) == 200e3, 10.0), held_pressure(state)
+    try:
+        state = peer.collect(*itf.CONTROLLER_STATE)
+        pub = publishers(peer, {'pressure': itf.PRESSURE_SENSOR})['pressure']
+        wait_matched(peer, {'p': pub})
+        z = conv.ns_to_stamp(0)
+        send_paced(peer, pub, [('now', conv.make_pressure(z, 'wheel', 200e3))] * 2,
+                   pause=0.05)
+        assert peer.spin_until(lambda: held_pressure(state) == 200e3, 10.0), \
+            held_pressure(state)
+    except BaseException:
+        ctl.stop()
+        raise
     return ctl, state, pub
 
 
