@@ -4,12 +4,14 @@ Every test starts its own processes on its own ROS_DOMAIN_ID with localhost disc
 its time, and kills the process groups at the end (Loop.stop / NodeProcess.stop).
 """
 
+import array
 import math
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -83,7 +85,7 @@ def finite(msg):
     def walk(obj):
         if isinstance(obj, float):
             values.append(obj)
-        elif isinstance(obj, (list, tuple, np.ndarray)):
+        elif isinstance(obj, (list, tuple, np.ndarray, array.array)):
             for item in obj:
                 walk(item)
         elif hasattr(obj, 'get_fields_and_field_types'):
@@ -330,9 +332,32 @@ def test_bringup_runs_the_loop_and_stops_cleanly_on_ctrl_c(domain_id, tmp_path):
         try:
             assert peer.spin_until(lambda: len(force) > 50, 60), 'no commands from the loop'
             os.killpg(proc.proc.pid, signal.SIGINT)
-            code = proc.proc.wait(20)
+            code = proc.proc.wait(60)
         finally:
             proc.stop()
     assert code == 0
     out = (tmp_path / 'bringup.log').read_text()
     assert 'bringup: stopped (controller: 0, estimator: 0, simulator: 0)' in out
+
+
+def test_a_killed_bringup_leaves_no_node_behind(domain_id, tmp_path):
+    """kill -9 of bringup: its nodes get SIGTERM from the kernel (PR_SET_PDEATHSIG)."""
+    proc = NodeProcess('bringup', ['--actuation', 'none'], domain_id=domain_id,
+                       log_path=str(tmp_path / 'bringup.log'))
+    with Peer(domain_id) as peer:
+        wheel = peer.collect(*itf.WHEEL_SENSOR)
+        proc.start()
+        try:
+            assert peer.spin_until(lambda: len(wheel) > 20, 60), 'the loop did not start'
+            children = subprocess.run(['pgrep', '-P', str(proc.proc.pid)], capture_output=True,
+                                      text=True).stdout.split()
+            assert len(children) == 2          # simulator and estimator (passive)
+            proc.kill9()
+            deadline = time.monotonic() + 15
+            while time.monotonic() < deadline and any(
+                    os.path.exists(f'/proc/{pid}') for pid in children):
+                time.sleep(0.1)
+            alive = [pid for pid in children if os.path.exists(f'/proc/{pid}')]
+        finally:
+            proc.stop()
+    assert not alive

@@ -15,11 +15,26 @@ given a few seconds to exit before its process group is killed.
 """
 
 import argparse
+import ctypes
 import os
 import signal
 import subprocess
 import sys
 import time
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _child_setup():
+    """In the child before exec: its own session (signals to bringup's terminal group do
+    not reach it twice), and SIGTERM when bringup dies, so that even a killed bringup
+    leaves no node behind (Linux prctl PR_SET_PDEATHSIG; ignored elsewhere)."""
+    os.setsid()
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
 
 PACKAGE = 'tyre_soil_ros'
 NODES = ('simulator', 'estimator', 'controller')
@@ -90,7 +105,7 @@ class Loop:
                 self._logs.append(out)
             self.processes[name] = subprocess.Popen(
                 cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT,
-                start_new_session=True)
+                preexec_fn=_child_setup)
         return self
 
     def failed(self):
