@@ -35,14 +35,13 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from .. import conversions as conv
 from .. import interfaces as itf
+from .. import node_main
 from ..ros_params import Param, ParameterSet
 
 SCHEMA = [
@@ -201,20 +200,7 @@ def main(args=None):
     except (ValueError, ImportError, AttributeError) as exc:
         print(f'fault_relay: error: {exc}', file=sys.stderr)
         return 2
-    rclpy.init(args=argv)
-    node = None
-    try:
-        node = FaultRelayNode(topics)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return node_main.run(lambda: FaultRelayNode(topics), 'fault_relay', argv)
 
 
 if __name__ == '__main__':
