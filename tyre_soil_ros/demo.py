@@ -24,6 +24,9 @@ from .bringup import Loop, loop_commands
 
 DEFAULT_SOIL = 'paper_dense_sand'
 LOOSE_SOIL = 'paper_loose_sand'
+#: The load step comes a few seconds in, so that the recorder has discovered every topic
+#: before it (the simulator does not wait for subscribers).
+LOAD_TIME_S = 3.0
 TERRAIN_TIME_S = 25.0
 DURATION_S = 55.0
 RECORDED = (itf.TRUTH_STATE, itf.TRUTH_SINKAGE, itf.TRUTH_DEFLECTION, itf.TRUTH_STIFFNESS,
@@ -52,7 +55,8 @@ def run_loop(actuation, out_dir, duration_s, domain_id, progress=print):
     # raises the sinkage there (measured: 8.2 -> 13.5 mm on dense sand at 700 kPa).
     commands = loop_commands(DEFAULT_SOIL, 'pressure', actuation, 'step',
                              terrain=[f'{TERRAIN_TIME_S}:{LOOSE_SOIL}'], sim_time=True,
-                             extra={'controller': {'ctis_max_kpa': 276.0}})
+                             extra={'controller': {'ctis_max_kpa': 276.0},
+                                    'simulator': {'load_start_time_s': LOAD_TIME_S}})
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     recorder = Recorder(RECORDED, context=context,
@@ -95,12 +99,15 @@ def _values(recorder, spec, value):
     return stamps, values, np.array([wall for wall, _ in items]) * 1e-9
 
 
-def analyse(recorder, load_time_s=0.5):
+def analyse(recorder, load_time_s=LOAD_TIME_S):
     """Numbers of one run: per phase peak and steady sinkage/deflection, estimator, latency."""
     t_s, sink, _ = _values(recorder, itf.TRUTH_SINKAGE, lambda m: m.vector.x)
     t_d, defl, _ = _values(recorder, itf.TRUTH_DEFLECTION, lambda m: m.vector.x)
     t_p, press, _ = _values(recorder, itf.TRUTH_PRESSURE, lambda m: m.fluid_pressure / 1e3)
-    out = {}
+    out = {'recording_started_s': float(t_s.min())}
+    if t_s.min() > load_time_s:
+        print(f'warning: the recording started at t = {t_s.min():.1f} s, after the load step '
+              f'at {load_time_s:.1f} s: the dense-phase peaks are missing', file=sys.stderr)
     phases = {'dense': (load_time_s, TERRAIN_TIME_S), 'loose': (TERRAIN_TIME_S, t_s.max())}
     for phase, (a, b) in phases.items():
         sel = (t_s >= a) & (t_s < b)
