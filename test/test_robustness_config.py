@@ -307,4 +307,6 @@ def test_failed_runtime_reload_keeps_the_old_profile(domain_id, tmp_path):
         assert sim.alive()
     assert status['soil_profile'] == 'test_soil'
     assert values == {'soil_profile': 'test_soil', 'soil_profile_file': str(soil)}
-    assert float(status['sinkage_m']) > 0.05     # still stepping on the old soil
+    # Still stepping on the old soil (its static sinkage is 104 mm; the lightly damped
+    # sub-soil mode swings it between about 30 and 180 mm for the first seconds).
+    assert float(status['sinkage_m']) > 0.02

@@ -559,9 +559,12 @@ def pressure_rig(peer, tmp_path, domain_id):
         pub = publishers(peer, {'pressure': itf.PRESSURE_SENSOR})['pressure']
         wait_matched(peer, {'p': pub})
         z = conv.ns_to_stamp(0)
-        send_paced(peer, pub, [('now', conv.make_pressure(z, 'wheel', 200e3))] * 2,
-                   pause=0.05)
-        assert peer.spin_until(lambda: held_pressure(state) == 200e3, 10.0), \
+        for _ in range(100):     # best effort: re-sent until the controller shows it held
+            send_paced(peer, pub, [('now', conv.make_pressure(z, 'wheel', 200e3))],
+                       pause=0.05)
+            if held_pressure(state) == 200e3:
+                break
+        assert peer.spin_until(lambda: held_pressure(state) == 200e3, 5.0), \
             held_pressure(state)
     except BaseException:
         ctl.stop()
