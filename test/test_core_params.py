@@ -151,3 +151,22 @@ def test_missing_file_unknown_profile_and_user_library(tmp_path):
     assert library['good'].kphi == 1e6
     with pytest.raises(ProfileError, match="unknown soil profile 'gravel'; known profiles: "):
         get_profile('gravel', library)
+
+
+def test_shipped_library_is_found_without_a_sourced_ament_prefix(monkeypatch, tmp_path):
+    """A venv the package was pip-installed into, AMENT_PREFIX_PATH unset: the library is
+    the one under <sys.prefix>/share/tyre_soil_ros/config; with nothing anywhere, the error
+    lists every place looked in."""
+    from tyre_soil_ros.core import profiles
+    monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
+    config = tmp_path / 'share' / 'tyre_soil_ros' / 'config'
+    config.mkdir(parents=True)
+    (config / 'soil_profiles.yaml').write_text('profiles:\n' + GOOD_ENTRY)
+    monkeypatch.setattr(profiles.sys, 'prefix', str(tmp_path))
+    assert profiles.default_profile_file() == str(config / 'soil_profiles.yaml')
+    assert 'good' in load_library()
+    (config / 'soil_profiles.yaml').unlink()
+    monkeypatch.setattr(profiles, '__file__', str(tmp_path / 'elsewhere' / 'core' / 'p.py'))
+    with pytest.raises(ProfileError, match='soil_profiles.yaml not found .looked in: ') as info:
+        profiles.default_profile_file()
+    assert str(config / 'soil_profiles.yaml') in str(info.value)

@@ -22,6 +22,8 @@ import subprocess
 import sys
 import time
 
+from .core.profiles import share_directories
+
 _PR_SET_PDEATHSIG = 1
 
 
@@ -42,11 +44,7 @@ NODES = ('simulator', 'estimator', 'controller')
 
 def share_directory():
     """The package's share/ directory (installed), else the source tree root."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return get_package_share_directory(PACKAGE)
-    except Exception:  # noqa: BLE001 - not installed / no ament index in this environment
-        return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return share_directories()[0]
 
 
 def find_executable(name):

@@ -19,6 +19,7 @@ converts them to SI. Every error names the file, the profile and the key.
 
 import os
 import re
+import sys
 
 import yaml
 
@@ -47,20 +48,27 @@ _FIELD = {
 _NAME = re.compile(r'^[a-z0-9_]+$')
 
 
-def default_profile_file():
-    """Path of the soil library shipped with the package.
+def share_directories():
+    """Where the package's shared files (``config/``, ``launch/``) may be, best first.
 
-    Looked up in the ament index (``share/tyre_soil_ros/config``) when the package is
-    installed, else next to the source tree (a checkout).
+    The ament index (``share/tyre_soil_ros``) when the package is installed and its prefix is
+    on ``AMENT_PREFIX_PATH``; the running interpreter's prefix (a venv the package was
+    pip-installed into, not sourced); the source tree (a checkout).
     """
     here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join(here, '..', '..', 'config', 'soil_profiles.yaml')]
-    try:  # installed: share/<pkg>/config, found through the ament index if available
+    candidates = [os.path.join(sys.prefix, 'share', 'tyre_soil_ros'),
+                  os.path.normpath(os.path.join(here, '..', '..'))]
+    try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.insert(0, os.path.join(get_package_share_directory('tyre_soil_ros'),
-                                          'config', 'soil_profiles.yaml'))
+        candidates.insert(0, get_package_share_directory('tyre_soil_ros'))
     except Exception:  # noqa: BLE001 - ament index missing or package not indexed
         pass
+    return [c for c in candidates if os.path.isdir(os.path.join(c, 'config'))] or candidates
+
+
+def default_profile_file():
+    """Path of the soil library shipped with the package (see :func:`share_directories`)."""
+    candidates = [os.path.join(d, 'config', 'soil_profiles.yaml') for d in share_directories()]
     for path in candidates:
         if os.path.isfile(path):
             return os.path.normpath(path)
