@@ -54,8 +54,12 @@ def executable(name):
 class NodeProcess:
     """A real node executable started in its own process group; use as a context manager."""
 
-    def __init__(self, name, args=(), domain_id=0, env=None, log_path=None):
+    def __init__(self, name, args=(), domain_id=0, env=None, log_path=None,
+                 sigint_ignored=False):
         self.name = name
+        # As a background job of a non-interactive shell starts it (inherited SIG_IGN).
+        self._preexec = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) \
+            if sigint_ignored else None
         self.cmd = [executable(name), *args]
         self.env = ros_env(domain_id, **(env or {}))
         self.log_path = log_path
@@ -65,7 +69,8 @@ class NodeProcess:
     def start(self):
         self._log = open(self.log_path, 'wb') if self.log_path else subprocess.DEVNULL
         self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
+                                     stderr=subprocess.STDOUT, start_new_session=True,
+                                     preexec_fn=self._preexec)
         return self
 
     def alive(self):

@@ -322,10 +322,13 @@ def test_two_machines_over_veth_close_the_loop(two_machines, tmp_path):
 
 
 def test_bringup_runs_the_loop_and_stops_cleanly_on_ctrl_c(domain_id, tmp_path):
-    """The bringup executable starts the three nodes; SIGINT stops them all, exit status 0."""
+    """The bringup executable starts the three nodes; SIGINT stops them all, exit status 0.
+    Started with SIGINT ignored, as a background job of a script starts it (found by the
+    soak: such a bringup used to ignore Ctrl-C)."""
     proc = NodeProcess('bringup', ['--soil', 'paper_dense_sand', '--plant', 'paper',
                                    '--actuation', 'force', '--namespace', '/wheel_rl'],
-                       domain_id=domain_id, log_path=str(tmp_path / 'bringup.log'))
+                       domain_id=domain_id, log_path=str(tmp_path / 'bringup.log'),
+                       sigint_ignored=True)
     with Peer(domain_id) as peer:
         force = peer.collect('/wheel_rl/' + itf.FORCE_COMMAND[0], *itf.FORCE_COMMAND[1:])
         proc.start()

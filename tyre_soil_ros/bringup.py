@@ -193,7 +193,10 @@ def main(argv=None):
         print(f'bringup: error: {exc}', file=sys.stderr)
         return 2
     stop = []
+    # Both set explicitly: a process started in the background of a non-interactive shell
+    # inherits SIGINT ignored, and Python then keeps it ignored (Ctrl-C would do nothing).
     signal.signal(signal.SIGTERM, lambda *_: stop.append('SIGTERM'))
+    signal.signal(signal.SIGINT, lambda *_: stop.append('SIGINT'))
     loop = Loop(commands, log_dir=args.log_dir).start()
     print(f'bringup: started {", ".join(commands)}'
           + (f' in {args.namespace}' if args.namespace else '') + ' (Ctrl-C to stop)',
@@ -210,8 +213,6 @@ def main(argv=None):
             if deadline is not None and time.monotonic() > deadline:
                 break
             time.sleep(0.1)
-    except KeyboardInterrupt:
-        pass
     finally:
         codes = loop.stop()
     print('bringup: stopped (' + ', '.join(f'{n}: {c}' for n, c in codes.items()) + ')')
