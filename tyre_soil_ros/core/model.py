@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.signal import cont2discrete
 
 from .params import check, ModelElements
 
@@ -80,6 +79,9 @@ def soil_state_matrices(e: ModelElements):
 
 def discretise(a, b, dt):
     """Exact zero-order-hold discretisation (scipy.signal.cont2discrete, method 'zoh')."""
+    # Imported here: scipy.signal costs ~0.6 s of CPU to import, and the nodes (which step
+    # with zoh()) never need it; a restarted node is back sooner.
+    from scipy.signal import cont2discrete
     dt = check('discretise', 'dt', dt, 0.0, 10.0, low_open=True)
     n = a.shape[0]
     ad, bd, _, _, _ = cont2discrete((a, b, np.eye(n), np.zeros((n, b.shape[1]))), dt,
