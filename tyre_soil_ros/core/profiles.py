@@ -47,6 +47,10 @@ _FIELD = {
 
 _NAME = re.compile(r'^[a-z0-9_]+$')
 
+# libyaml's safe loader when PyYAML has it (the wheels do): 10x faster than the pure-Python
+# one, which was half of a node's construction time; the same documents, the same errors.
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
 
 def share_directories():
     """Where the package's shared files (``config/``, ``launch/``) may be, best first.
@@ -123,7 +127,7 @@ def load_profiles(path=None):
     path = default_profile_file() if path is None else path
     try:
         with open(path, encoding='utf-8') as stream:
-            document = yaml.safe_load(stream)
+            document = yaml.load(stream, Loader=_SAFE_LOADER)
     except OSError as exc:
         raise ProfileError(f'{path}: cannot read soil profile file ({exc.strerror})') from None
     except yaml.YAMLError as exc:
