@@ -12,7 +12,8 @@ from tyre_soil_ros.core.pid import PidConfig
 from tyre_soil_ros.core.plant import PlantConfig
 from tyre_soil_ros.core.profiles import get_profile
 from tyre_soil_ros.core.tuning import (controller_config, DEFAULT_CONSTRAINTS, DEFAULT_GAINS,
-                                       evaluate, run_loop, step_metrics, StepConstraints, tune)
+                                       delay_margin, evaluate, run_loop, step_metrics,
+                                       StepConstraints, tune)
 
 LOAD = 16_929.0
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -188,6 +189,44 @@ def test_tune_cli_runs(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert set(report['margins']) == {'overshoot', 'rise_time_s', 'settling_time_s'}
     assert out.stat().st_size > 10_000
+    assert report['setup']['delay_s'] == 0.0
+    assert report['delay_margin_s'] == 'inf' or 0.0 <= report['delay_margin_s'] <= 0.25
+
+
+# -- loop latency -------------------------------------------------------------------------
+
+def test_latency_delays_every_command_by_whole_steps(paper):
+    """With a latency of n steps the plant gets the command of n steps before, and is
+    passive (zero force) until the first one arrives; 0 latency is the undelayed loop."""
+    control = controller_config(DEFAULT_GAINS['force'], 'force', paper)
+    direct = run_loop(paper, control, duration_s=0.5, dt=1e-3)
+    late = run_loop(paper, control, duration_s=0.5, dt=1e-3, delay_s=0.02)
+    n = 20
+    assert np.array_equal(direct.actuator_force_N, direct.force_command_N)
+    assert np.all(late.actuator_force_N[:n] == 0.0)
+    np.testing.assert_array_equal(late.actuator_force_N[n:], late.force_command_N[:-n])
+    assert not np.allclose(late.sinkage_m, direct.sinkage_m)
+
+
+def test_delay_margin_of_the_shipped_force_gains(paper):
+    """The shipped force gains at the node's 200 Hz: stable up to 53 ms of loop latency on
+    loose sand (dry sand LLL, the tuning soil), 163 ms on the stiffer dense sand (measured
+    with the 1 ms bisection; +-5 ms allowed). Consistency of the judgement: the step
+    response at 80 % of the margin decays, at 120 % it grows (unsaturated loop)."""
+    from tyre_soil_ros.core.tuning import _growing
+    dt = 1.0 / 200.0
+    loose = delay_margin(paper, DEFAULT_GAINS['force'], dt=dt)
+    dense = delay_margin(paper.with_(soil=get_profile('paper_dense_sand')),
+                         DEFAULT_GAINS['force'], dt=dt)
+    assert loose == pytest.approx(0.053, abs=0.005)
+    assert dense == pytest.approx(0.163, abs=0.005)
+    control = controller_config(DEFAULT_GAINS['force'], 'force', paper, (-1e12, 1e12))
+    for factor, grows in ((0.8, False), (1.2, True)):
+        run = run_loop(paper, control, 10.0, dt, delay_s=factor * loose, diverge_m=10.0)
+        assert _growing(run) is grows, factor
+    # Without any derivative or integral action a soft proportional loop has no margin
+    # problem within 0.25 s (the passive soil is stable): reported as inf.
+    assert delay_margin(paper, (100.0, 0.0, 0.0), dt=dt) == math.inf
 
 
 def test_target_mode_on_pressure_plant_sign_and_ctis_limit(pressure_plant):

@@ -10,6 +10,7 @@ loop is closed on the true plant states, as the paper tuned on the model.
 The step is the paper's: the wheel load goes from 0 to F at t = 0 on the unloaded wheel.
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 import csv
 import math
@@ -179,16 +180,20 @@ def controller_config(gains, actuation='force', plant_config=None, limits=(-5e4,
 
 
 def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
-             load=None, diverge_m=2.0):
+             load=None, diverge_m=2.0, delay_s=0.0):
     """Simulate the plant under a load with a :class:`ControllerConfig` (None: passive).
 
     ``load`` is a callable F(t) (default: the step 0 -> nominal load at t = 0). The
     controller sees the true sinkage, deflection and load at the start of each step and its
-    command is held over the step (ZOH). The run stops early (``diverged``) if |Zw| exceeds
-    ``diverge_m``; the remaining samples repeat the last state.
+    command is held over the step (ZOH). ``delay_s`` (rounded to whole steps) is the loop's
+    latency, measurement to actuator (on topics: the sensor, estimator, controller and DDS
+    delays): a command reaches the plant that much later, the plant being passive (zero
+    force, the current pressure) before the first one arrives. The run stops early
+    (``diverged``) if |Zw| exceeds ``diverge_m``; the remaining samples repeat the last state.
     """
     check('run_loop', 'duration_s', duration_s, 0.0, 1e5, low_open=True)
     check('run_loop', 'dt', dt, 0.0, 1.0, low_open=True)
+    check('run_loop', 'delay_s', delay_s, 0.0, 10.0)
     if load is None:
         load_n = plant_config.nominal_load_n
 
@@ -200,6 +205,8 @@ def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
     rows = np.zeros((steps + 1, 8))
     force = command = 0.0
     setpoint = plant.pressure_kpa
+    in_flight = deque([(0.0, None if ctrl is None or ctrl.config.actuation == 'force'
+                        else plant.pressure_kpa)] * int(round(delay_s / dt)))
     diverged = False
     for i in range(steps + 1):
         t = i * dt
@@ -208,9 +215,10 @@ def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
             cmd = ctrl.update(plant.sinkage_m, plant.deflection_m, f_load, dt)
             command = cmd.force_n
             if ctrl.config.actuation == 'force':
-                force, setpoint = cmd.force_n, None
+                in_flight.append((cmd.force_n, None))
             else:
-                force, setpoint = 0.0, cmd.pressure_kpa
+                in_flight.append((0.0, cmd.pressure_kpa))
+            force, setpoint = in_flight.popleft()
         rows[i] = (t, plant.sinkage_m, plant.deflection_m, f_load, force, command,
                    plant.pressure_kpa, plant.pressure_kpa if setpoint is None else setpoint)
         if i == steps:
@@ -241,13 +249,62 @@ class TuningResult:
     setup: dict = field(default_factory=dict)
 
 
-def evaluate(gains, plant_config, actuation, constraints, duration_s, dt, limits, **pid_opt):
+def evaluate(gains, plant_config, actuation, constraints, duration_s, dt, limits,
+             delay_s=0.0, **pid_opt):
     """(metrics, result) of the deflection step response with the given gains."""
     result = run_loop(plant_config, controller_config(gains, actuation, plant_config, limits,
-                                                      **pid_opt), duration_s, dt)
+                                                      **pid_opt), duration_s, dt,
+                      delay_s=delay_s)
     if result.diverged:
         return StepMetrics(math.inf, math.inf, math.inf, math.nan, math.inf, False), result
     return step_metrics(result.time_s, result.deflection_m, constraints.settling_band), result
+
+
+def _growing(result):
+    """True if the run diverged or the deflection's oscillation grows over its last half
+    (RMS about the mean of the last half, last quarter against the third; 5 % allowance)."""
+    if result.diverged:
+        return True
+    y = result.deflection_m
+    n = y.size // 4
+    if n < 2:
+        raise ParameterError('delay_margin: the run is too short to judge its growth')
+    d = y[2 * n:] - np.mean(y[2 * n:])
+    third, fourth = (float(np.sqrt(np.mean(d[:n] ** 2))), float(np.sqrt(np.mean(d[n:] ** 2))))
+    return fourth > 1.05 * third and fourth > 1e-9
+
+
+def delay_margin(plant_config: PlantConfig, gains, actuation='force', *, max_delay_s=0.25,
+                 resolution_s=1e-3, coarse_s=0.01, duration_s=10.0, dt=1e-3, **pid_opt):
+    """The loop latency at which the closed loop turns unstable, s (``math.inf``: stable up
+    to ``max_delay_s``).
+
+    The step response of :func:`run_loop` with the latency ``delay_s`` is judged growing or
+    not (diverged, or the deflection's oscillation larger over the last quarter of the run
+    than over the third). The loop is simulated without output limits: a saturated
+    unstable loop settles into a bounded limit cycle instead of growing. The first growing
+    latency on a grid of ``coarse_s`` is found, then the boundary below it is bisected to
+    ``resolution_s``; a loop already growing without latency gives 0.0.
+    """
+    check('delay_margin', 'max_delay_s', max_delay_s, 0.0, 10.0, low_open=True)
+    check('delay_margin', 'resolution_s', resolution_s, 0.0, max_delay_s, low_open=True)
+    check('delay_margin', 'coarse_s', coarse_s, resolution_s, max_delay_s)
+    control = controller_config(gains, actuation, plant_config, (-1e12, 1e12), **pid_opt)
+
+    def growing(delay):
+        return _growing(run_loop(plant_config, control, duration_s, dt, delay_s=delay,
+                                 diverge_m=10.0))
+    if growing(0.0):
+        return 0.0
+    grid = np.linspace(0.0, max_delay_s, int(math.ceil(max_delay_s / coarse_s)) + 1)
+    first = next((i for i, d in enumerate(grid[1:], 1) if growing(float(d))), None)
+    if first is None:
+        return math.inf
+    lo, hi = float(grid[first - 1]), float(grid[first])
+    while hi - lo > resolution_s:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if growing(mid) else (mid, hi)
+    return hi
 
 
 def _objective(metrics, constraints):
@@ -267,13 +324,15 @@ def _objective(metrics, constraints):
 def tune(plant_config: PlantConfig, actuation='force', constraints=None, *,
          initial_gains=(1e5, 1e6, 0.0), bounds=None, derivative=None, duration_s=None,
          dt=None, limits=(-5e4, 5e4), seed=0, maxiter=None, popsize=6,
-         refresh_tolerance=1e-2, **pid_opt):
+         refresh_tolerance=1e-2, delay_s=0.0, **pid_opt):
     """Search (Kp, Ki, Kd) so the deflection step response meets ``constraints``.
 
     ``bounds``: log10 ranges ((lo, hi) for Kp, Ki[, Kd]); ``derivative=False`` fixes Kd = 0
     (default: True for force, False for pressure actuation). Uses
     ``scipy.optimize.differential_evolution`` with ``seed`` (deterministic), no polishing,
-    ``maxiter`` generations (default 8). The pressure
+    ``maxiter`` generations (default 8). ``delay_s``: the loop latency the step responses
+    are simulated with (:func:`run_loop`; tune for the latency the loop will have, then check
+    the margin beyond it with :func:`delay_margin`). The pressure
     plant is simulated with a coefficient ``refresh_tolerance`` of 1 % (instead of 1e-4) to
     keep a run near a minute; the final metrics are evaluated the same way. Returns a
     :class:`TuningResult` with the margins (bound - metric).
@@ -304,16 +363,16 @@ def tune(plant_config: PlantConfig, actuation='force', constraints=None, *,
     def cost(z):
         count[0] += 1
         metrics, _ = evaluate(gains_of(z), plant_config, actuation, constraints, duration_s,
-                              dt, limits, **pid_opt)
+                              dt, limits, delay_s, **pid_opt)
         return _objective(metrics, constraints)
 
     found = differential_evolution(cost, bounds, seed=seed, maxiter=maxiter, popsize=popsize,
                                    tol=1e-3, polish=False, init='sobol')
     gains = gains_of(found.x)
     metrics, _ = evaluate(gains, plant_config, actuation, constraints, duration_s, dt, limits,
-                          **pid_opt)
+                          delay_s, **pid_opt)
     initial, _ = evaluate(initial_gains, plant_config, actuation, constraints, duration_s, dt,
-                          limits, **pid_opt)
+                          limits, delay_s, **pid_opt)
     margins = constraints.margins(metrics)
     return TuningResult(gains=gains, metrics=metrics, margins=margins, constraints=constraints,
                         feasible=all(m >= 0.0 for m in margins.values()),
@@ -322,4 +381,4 @@ def tune(plant_config: PlantConfig, actuation='force', constraints=None, *,
                         seconds=time.monotonic() - start, objective=float(found.fun),
                         setup={'soil': plant_config.soil.name, 'plant': plant_config.kind,
                                'actuation': actuation, 'duration_s': duration_s, 'dt': dt,
-                               'limits': tuple(limits), 'seed': seed})
+                               'limits': tuple(limits), 'seed': seed, 'delay_s': delay_s})

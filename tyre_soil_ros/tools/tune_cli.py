@@ -19,7 +19,8 @@ from ..core.errors import ParameterError, ProfileError
 from ..core.params import TYRES
 from ..core.plant import PlantConfig, PLANTS
 from ..core.profiles import get_profile, load_library
-from ..core.tuning import (ACTUATIONS, DEFAULT_CONSTRAINTS, evaluate, StepConstraints, tune)
+from ..core.tuning import (ACTUATIONS, DEFAULT_CONSTRAINTS, delay_margin, evaluate,
+                           StepConstraints, tune)
 
 
 def _number(low=None, positive=False, integer=False):
@@ -63,6 +64,12 @@ def add_parser(subparsers):
     p.add_argument('--no-derivative', action='store_true', help='fix Kd = 0')
     p.add_argument('--duration', type=_number(positive=True), default=None, metavar='S')
     p.add_argument('--dt', type=_number(positive=True), default=None, metavar='S')
+    p.add_argument('--delay', type=_number(low=0.0), default=0.0, metavar='S',
+                   help='loop latency (measurement to actuator) the step responses are '
+                        'simulated with (default 0)')
+    p.add_argument('--margin-rate', type=_number(positive=True), default=200.0, metavar='HZ',
+                   help='control rate at which the delay margin of the force loop is '
+                        'reported (default 200, the node default)')
     p.add_argument('--seed', type=_number(low=0, integer=True), default=0)
     p.add_argument('--maxiter', type=_number(low=1, integer=True), default=None)
     p.add_argument('--popsize', type=_number(low=1, integer=True), default=6)
@@ -135,14 +142,18 @@ def run(args):
         result = tune(cfg, args.actuation, constraints, initial_gains=tuple(args.initial),
                       derivative=False if args.no_derivative else None,
                       duration_s=args.duration, dt=args.dt, seed=args.seed,
-                      maxiter=args.maxiter, popsize=args.popsize)
+                      maxiter=args.maxiter, popsize=args.popsize, delay_s=args.delay)
         setup = result.setup
+        # The latency at which the tuned loop turns unstable (force actuation: the
+        # mechanical loop, where latency matters; the pressure loop is CTIS-limited).
+        margin = delay_margin(cfg, result.gains, 'force', dt=1.0 / args.margin_rate) \
+            if args.actuation == 'force' else None
         eval_cfg = cfg.with_(refresh_tolerance=max(cfg.refresh_tolerance, 1e-2)) \
             if cfg.kind == 'pressure' else cfg
         _, before = evaluate(result.initial_gains, eval_cfg, args.actuation, constraints,
-                             setup['duration_s'], setup['dt'], setup['limits'])
+                             setup['duration_s'], setup['dt'], setup['limits'], args.delay)
         _, after = evaluate(result.gains, eval_cfg, args.actuation, constraints,
-                            setup['duration_s'], setup['dt'], setup['limits'])
+                            setup['duration_s'], setup['dt'], setup['limits'], args.delay)
         plot(args.out, before, after, constraints, result)
     except (ParameterError, ProfileError) as exc:
         print(f'tyre-soil tune: error: {exc}', file=sys.stderr)
@@ -161,6 +172,8 @@ def run(args):
         'metrics': _clean(result.metrics.as_dict()),
         'margins': _clean(result.margins),
         'feasible': result.feasible,
+        'delay_margin_s': None if margin is None else
+        (str(margin) if not math.isfinite(margin) else round(margin, 4)),
         'initial_gains': list(result.initial_gains),
         'initial_metrics': _clean(result.initial_metrics.as_dict()),
         'initial_margins': _clean(constraints.margins(result.initial_metrics)),
