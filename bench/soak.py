@@ -17,12 +17,16 @@ in MB/hour with the standard error of the slope; memory is called flat when
 |slope| <= ``--flat-mb-per-hour`` (default 2 MB/h: a leak of 1 kB per 200 Hz message would
 be 720 MB/h). A node that exits during the run fails the soak.
 
-Results go to ``bench/results/soak.json`` (with the machine) and a table on stdout; the exit
-code is 0 only if every suite run passed, no node died and memory stayed flat.
+Results go to ``bench/results/soak.json`` (with the machine and the commit) and a table on
+stdout, after every suite run too (``complete: false`` until the end); the exit code is 0 only
+if every suite run passed, no node died and memory stayed flat. SIGINT or SIGTERM stops the
+soak cleanly: the suite run in progress is interrupted (its nodes stopped) and not counted,
+the loop is stopped, and what was measured is written.
 """
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -42,24 +46,54 @@ def env_for(domain_id):
     return env
 
 
-def run_suite(runs, stop_on_failure, log_dir):
-    """The integration suite ``runs`` times; returns one row per run."""
+def _default_sigint():
+    """In the pytest child: SIGINT back to its default, so Python turns it into
+    KeyboardInterrupt (the suite's fixtures then stop their nodes) even when the soak was
+    started as a background job, with SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def run_suite(runs, stop_on_failure, log_dir, stop, on_run=None):
+    """The integration suite ``runs`` times; returns one row per run.
+
+    ``stop`` (a list) non-empty ends the soak: a run in progress is interrupted (SIGINT to
+    pytest) and not counted. ``on_run(rows)`` is called after every run (partial results).
+    """
     rows = []
     cmd = [sys.executable, '-m', 'pytest', 'test/test_integration_loop.py', '-q',
            '-p', 'no:cacheprovider']
+    env = dict(os.environ, ROS_LOG_DIR=os.environ.get(
+        'ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log')))
     for i in range(runs):
+        if stop:
+            break
         start = time.monotonic()
         log = os.path.join(log_dir, f'suite_{i + 1:03d}.log')
         with open(log, 'wb') as out:
-            code = subprocess.call(cmd, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
-                                   env=dict(os.environ, ROS_LOG_DIR=os.environ.get(
-                                       'ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))))
+            proc = subprocess.Popen(cmd, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
+                                    env=env, preexec_fn=_default_sigint)
+            while proc.poll() is None:
+                if stop:
+                    proc.send_signal(signal.SIGINT)
+                    try:
+                        proc.wait(60)
+                    except subprocess.TimeoutExpired:
+                        proc.kill()
+                        proc.wait()
+                    break
+                time.sleep(0.5)
+        if stop:
+            print(f'suite run {i + 1}/{runs}: interrupted ({stop[0]}), not counted', flush=True)
+            break
+        code = proc.returncode
         wall = time.monotonic() - start
         with open(log, encoding='utf-8', errors='replace') as stream:
             summary = [line.strip() for line in stream if ' passed' in line or
                        ' failed' in line or ' error' in line][-1:] or ['(no summary)']
         rows.append({'run': i + 1, 'exit_code': code, 'wall_s': wall, 'summary': summary[0]})
         print(f'suite run {i + 1}/{runs}: exit {code}, {wall:.0f} s: {summary[0]}', flush=True)
+        if on_run is not None:
+            on_run(rows)
         if code != 0 and stop_on_failure:
             break
     return rows
@@ -91,8 +125,18 @@ def slope_mb_per_hour(t_s, rss):
     return float(coef[0]), float(se)
 
 
-def run_loop(args, log_dir):
-    """Closed loop for args.duration s; RSS samples per node; returns (rows, samples, dead)."""
+def git_commit():
+    """The commit the soak runs (its figures hold for that code), or None."""
+    try:
+        return subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=REPO, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def run_loop(args, log_dir, stop=()):
+    """Closed loop for args.duration s; RSS samples per node; returns (rows, samples, dead).
+    A signal (``stop`` non-empty) ends it early; the samples so far are fitted."""
     commands = loop_commands(soil=args.soil, plant=args.plant, actuation=args.actuation,
                              scenario=args.scenario)
     loop = Loop(commands, env=env_for(args.domain), log_dir=log_dir).start()
@@ -101,7 +145,7 @@ def run_loop(args, log_dir):
     start = time.monotonic()
     next_report = start + 60.0
     try:
-        while time.monotonic() - start < args.duration:
+        while time.monotonic() - start < args.duration and not stop:
             time.sleep(args.interval)
             t = time.monotonic() - start
             for name, proc in loop.processes.items():
@@ -162,11 +206,20 @@ def main(argv=None):
     log_dir = os.path.join(REPO, 'build', 'soak', time.strftime('%Y%m%dT%H%M%S'))
     os.makedirs(log_dir, exist_ok=True)
     print(f'soak: logs in {log_dir}', flush=True)
-    suite = run_suite(args.runs, args.stop_on_failure, log_dir) if args.runs > 0 else []
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda number, _frame: stop.append(signal.Signals(number).name))
+    commit = git_commit()
+
+    def partial(rows):
+        write_result(args.result, [], suite=rows, args=vars(args), commit=commit,
+                     complete=False)
+    suite = run_suite(args.runs, args.stop_on_failure, log_dir, stop, partial) \
+        if args.runs > 0 else []
     failures = sum(1 for r in suite if r['exit_code'] != 0)
     loop_rows, samples, dead = ([], {}, [])
-    if args.duration > 0:
-        loop_rows, samples, dead = run_loop(args, log_dir)
+    if args.duration > 0 and not stop:
+        loop_rows, samples, dead = run_loop(args, log_dir, stop)
     if suite:
         print(f'\nintegration suite: {len(suite) - failures}/{len(suite)} runs passed, '
               f'wall {sum(r["wall_s"] for r in suite):.0f} s')
@@ -181,10 +234,11 @@ def main(argv=None):
                           f'{args.interval:g} s, fitted after {args.warmup:g} s; flat: '
                           f'|slope| <= {args.flat_mb_per_hour:g} MB/h'))
     flat = all(r['flat'] for r in loop_rows)
-    ok = failures == 0 and not dead and flat
+    ok = failures == 0 and not dead and flat and not stop
     path = write_result(args.result, loop_rows, suite=suite, dead=dead, args=vars(args),
                         samples={n: s for n, s in samples.items()}, ok=ok,
-                        machine_at_end=machine_info())
+                        machine_at_end=machine_info(), commit=commit,
+                        complete=not stop, stopped_by=stop[0] if stop else None)
     print(f'\nsoak: {"PASS" if ok else "FAIL"} (results in {os.path.relpath(path, REPO)})')
     return 0 if ok else 1
 
