@@ -4,8 +4,8 @@
 
 Runs, each as its own process with this source tree first on PYTHONPATH: bench_model.py
 (offline model speed), bench_estimator.py (the estimator's accuracy and cost, if present; owned
-by the estimator), bench_quality.py (closed loop vs passive) and bench_ros_loop.py (the ROS
-loop: rate, jitter, latency, CPU, memory, executors). Each writes bench/results/<name>.json
+by the estimator), bench_quality.py (closed loop vs passive), bench_ros_loop.py (the ROS
+loop: rate, jitter, latency, CPU, memory, executors) and bench_startup.py (node start-up CPU). Each writes bench/results/<name>.json
 (with the machine's CPU count/model and the versions used) and its own detailed table, kept
 in bench/results/<name>.txt. Benchmarks report; they do not pass or fail on time.
 """
@@ -28,6 +28,7 @@ BENCHES = [
     ('estimator', 'bench_estimator.py', []),
     ('quality', 'bench_quality.py', []),
     ('ros_loop', 'bench_ros_loop.py', []),
+    ('startup', 'bench_startup.py', []),
 ]
 
 COLUMNS = [('section', 'bench'), ('figure', 'figure'), ('value', 'value'), ('unit', 'unit'),
@@ -184,8 +185,15 @@ def ros_rows(data):
     return rows
 
 
+def startup_rows(data):
+    return [{'figure': r['figure'], 'value': r['value'], 'unit': r['unit'],
+             'detail': f'imports {r["import_cpu_s"]:.2f} s + construction '
+                       f'{r["construct_cpu_s"]:.2f} s CPU; wall {r["wall_s"]:.2f} s'}
+            for r in data['rows']]
+
+
 SECTIONS = {'model': model_rows, 'estimator': estimator_rows, 'quality': quality_rows,
-            'ros_loop': ros_rows}
+            'ros_loop': ros_rows, 'startup': startup_rows}
 
 
 def main(argv=None):
