@@ -33,6 +33,7 @@ controller:
     # safety
     estimate_timeout_s: 0.2
     watchdog_period_s: 0.05         # read-only
+    latency_warn_s: 0.04            # force actuation: WARN when answered estimates are older
     stamp_tolerance_s: 0.0005
     max_sinkage_m: 1.0
     max_load_n: 1000000.0

@@ -2,6 +2,7 @@
 
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 import pytest
@@ -223,6 +224,36 @@ def test_invalid_estimates_enter_safe_state_and_are_counted(harness):
     values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
     assert values['rejected_flagged_invalid'] == '2'
     assert values['safe_state'] == 'True'
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_estimate_age_is_reported_and_warned_above_latency_warn_s(harness):
+    """The age of each answered estimate (node clock minus stamp: the loop latency) is on
+    /diagnostics, last and largest per diagnostics period; with force actuation an age above
+    latency_warn_s (40 ms) makes the status WARN. Sim time: the ages are exact."""
+    h = harness
+    h.set_clock(T0 + 100_000_000)
+    assert h.send(0.10, 0.04)                                   # answered at once: age 0
+    status = h.node.diagnostic_status()
+    values = {kv.key: kv.value for kv in status.values}
+    assert float(values['estimate_age_ms']) == 0.0
+    assert status.level == DiagnosticStatus.OK, status.message
+    h.set_clock(T0 + 135_000_000)
+    assert h.send(0.10, 0.04, stamp_ns=T0 + 110_000_000)        # 25 ms late: no warning
+    h.set_clock(T0 + 180_000_000)
+    assert h.send(0.10, 0.04, stamp_ns=T0 + 120_000_000)        # 60 ms late
+    status = h.node.diagnostic_status()
+    values = {kv.key: kv.value for kv in status.values}
+    assert float(values['estimate_age_ms']) == pytest.approx(60.0)
+    assert float(values['estimate_age_max_ms']) == pytest.approx(60.0)
+    assert status.level == DiagnosticStatus.WARN
+    assert 'answered up to 60 ms after their measurement' in status.message
+    h.node.publish_diagnostics()                                # a new window
+    h.set_clock(T0 + 190_000_000)
+    assert h.send(0.10, 0.04, stamp_ns=T0 + 185_000_000)        # 5 ms late
+    values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
+    assert float(values['estimate_age_max_ms']) == pytest.approx(5.0)
+    assert h.node.diagnostic_status().level == DiagnosticStatus.OK
 
 
 @pytest.mark.parametrize('harness', [GAINS], indirect=True)

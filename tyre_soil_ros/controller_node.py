@@ -94,6 +94,9 @@ SCHEMA = [
           1e-3, 60.0),
     Param('watchdog_period_s', 0.05, 'Period of the staleness check (node clock)', 's', 1e-3,
           10.0, read_only=True),
+    Param('latency_warn_s', 0.04, 'With force actuation, /diagnostics warns when an answered '
+          'estimate was older than this (measurement to command; the shipped force gains '
+          'turn unstable beyond 53 ms of loop latency on loose sand)', 's', 1e-3, 60.0),
     Param('stamp_tolerance_s', 0.0005, 'Sinkage and deflection stamps closer than this '
           'are a pair', 's', 0.0, 1.0),
     Param('max_sinkage_m', 1.0, 'Estimates with |value| above this are out of range', 'm',
@@ -143,6 +146,9 @@ class ControllerNode(Node):
         self.safe_reason = 'no_estimate'
         self.safe_entries = 0
         self.updates = 0
+        # Age (node clock minus stamp) of the estimates answered: the loop latency so far.
+        self.estimate_age_ns = None           # of the last one
+        self.estimate_age_max_ns = None       # largest since the last /diagnostics
         self._estimates = {'sinkage': None, 'deflection': None}   # (stamp_ns, value, frame)
         self._answered_ns = None
         self._last_valid_ns = None
@@ -297,6 +303,8 @@ class ControllerNode(Node):
             dt = (stamp_ns - self._answered_ns) / NS
         self._answered_ns = stamp_ns
         self._last_valid_ns = stamp_ns
+        self.estimate_age_ns = max(self.now_ns() - stamp_ns, 0)
+        self.estimate_age_max_ns = max(self.estimate_age_max_ns or 0, self.estimate_age_ns)
         if self.safe:
             self.ctrl.resume(self._load)
             self.safe = False
@@ -363,6 +371,11 @@ class ControllerNode(Node):
         if load_stale:
             problems.append('load stale or missing: the pressure mapping uses '
                             f'{self._load:.0f} N')
+        age_max = self.estimate_age_max_ns
+        if v['actuation'] == 'force' and age_max is not None \
+                and age_max > v['latency_warn_s'] * NS:
+            problems.append(f'estimates answered up to {age_max / 1e6:.0f} ms after their '
+                            f'measurement (latency_warn_s {v["latency_warn_s"] * 1e3:g} ms)')
         t = self.ctrl.pid.terms
         values = {'safe_state': self.safe, 'safe_reason': self.safe_reason,
                   'safe_entries': self.safe_entries, 'updates': self.updates,
@@ -374,7 +387,10 @@ class ControllerNode(Node):
                   'output_limited': bool(t.limited or t.rate_limited),
                   'parameter_rejections': self.params.rejections,
                   'last_parameter_rejection': self.params.last_rejection,
-                  'last_rejection': self.last_rejection}
+                  'last_rejection': self.last_rejection,
+                  'estimate_age_ms': None if self.estimate_age_ns is None
+                  else self.estimate_age_ns / 1e6,
+                  'estimate_age_max_ms': None if age_max is None else age_max / 1e6}
         for reason, count in self.rejections.items():
             values[f'rejected_{reason}'] = count
         level = 'warn' if problems else 'ok'
@@ -388,6 +404,7 @@ class ControllerNode(Node):
         status = self.diagnostic_status()
         self._pub_diag.publish(conv.make_diagnostics(conv.ns_to_stamp(self.now_ns()),
                                                      [status]))
+        self.estimate_age_max_ns = None       # a window per diagnostics period
         return status
 
 
