@@ -56,9 +56,9 @@ def measure(node, repeats, domain_id):
     env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
     runs = []
     for _ in range(repeats):
-        out = subprocess.run([sys.executable, '-c', CHILD % {'node': node, 'params': params,
-                                                              'cls': NODES[node]}],
-                             env=env, capture_output=True, text=True, check=True, cwd='/')
+        code = CHILD % {'node': node, 'params': params, 'cls': NODES[node]}
+        out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                             text=True, check=True, cwd='/')
         runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
     med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
     return {'figure': f'{node}: imports + construction', 'node': node,
