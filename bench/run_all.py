@@ -7,7 +7,8 @@ Runs, each as its own process with this source tree first on PYTHONPATH: bench_m
 by the estimator), bench_quality.py (closed loop vs passive), bench_ros_loop.py (the ROS
 loop: rate, jitter, latency, CPU, memory, executors) and bench_startup.py (node start-up
 CPU). Each writes bench/results/<name>.json (with the machine's CPU count/model and the
-versions used) and its own detailed table, kept in bench/results/<name>.txt. Benchmarks report; they do not pass or fail on time.
+versions used) and its own detailed table, kept in bench/results/<name>.txt. Benchmarks
+report; they do not pass or fail on time.
 """
 
 import argparse
