@@ -50,7 +50,7 @@ bench: install
 	$(VENV)/bin/python bench/run_all.py
 
 # The integration suite 50 times in a row, then a one-hour closed-loop run whose memory must
-# stay flat (2-3 h here; bench/soak.py --help for shorter runs).
+# stay flat (about 2.5 h here: 50 x 107 s + 1 h; bench/soak.py --help for shorter runs).
 soak: install
 	$(VENV)/bin/python bench/soak.py
 
