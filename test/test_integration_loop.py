@@ -236,6 +236,7 @@ def test_two_namespaced_wheels_do_not_cross_talk(domain_id, tmp_path):
         fr = peer.collect('/wheel_fr/' + itf.ESTIMATE_STIFFNESS[0], *itf.ESTIMATE_STIFFNESS[1:])
         fl_true = peer.collect('/wheel_fl/' + itf.TRUTH_STIFFNESS[0], *itf.TRUTH_STIFFNESS[1:])
         fr_true = peer.collect('/wheel_fr/' + itf.TRUTH_STIFFNESS[0], *itf.TRUTH_STIFFNESS[1:])
+        diagnostics = peer.collect(*itf.DIAGNOSTICS)
         loops = [start_loop(domain_id, tmp_path, name=n, soil=s, plant='paper',
                             actuation='force', scenario='constant', namespace='/' + n)
                  for n, s in (('wheel_fl', 'paper_loose_sand'), ('wheel_fr', 'paper_dense_sand'))]
@@ -246,9 +247,15 @@ def test_two_namespaced_wheels_do_not_cross_talk(domain_id, tmp_path):
             for loop in loops:
                 loop.stop()
         names = {name for name, _ in peer.node.get_topic_names_and_types()}
-    for est, true in ((fl, fl_true), (fr, fr_true)):
+    for wheel, est, true in (('wheel_fl', fl, fl_true), ('wheel_fr', fr, fr_true)):
         k_true = np.mean([m.vector.x for m in true[-50:]])
-        assert np.mean([m.vector.x for m in est[-100:]]) == pytest.approx(k_true, rel=0.10)
+        # On failure, the wheel's last node statuses say what its loop went through
+        # (gated/model-change counts, safe-state entries, overruns, estimate ages).
+        last = {st.name: f'{st.message} ' + ', '.join(f'{kv.key}={kv.value}' for kv in st.values)
+                for msg in diagnostics for st in msg.status if st.hardware_id.startswith(
+                    f'/{wheel}/')}
+        assert np.mean([m.vector.x for m in est[-100:]]) == pytest.approx(k_true, rel=0.10), \
+            f'{wheel}: stiffness estimate off; last statuses: {last}'
     k_fl, k_fr = (np.mean([m.vector.x for m in t[-50:]]) for t in (fl_true, fr_true))
     assert k_fr > 5 * k_fl
     assert '/sensors/wheel' not in names    # nothing leaked out of the namespaces
