@@ -313,6 +313,25 @@ def test_known_inputs_force_pressure_and_prior_changes(rig):
     assert node.filter.config.soil.name == 'lete_sand'
 
 
+def test_filter_events_are_logged_once_per_diagnostics_period(rig, capfd):
+    """A model change, a clamp or a re-initialisation since the last diagnostics period
+    gives one WARN naming the counts, the stiffness and the sinkage; a quiet period none."""
+    node, executor, peer, stream, got = rig()
+    node.publish_diagnostics()
+    capfd.readouterr()
+    node.publish_diagnostics()
+    assert 'since the last report' not in capfd.readouterr().err
+    node.filter.counters['model_change'] = node.filter.counters.get('model_change', 0) + 2
+    node.filter.counters['stiffness_clamped'] = 1
+    node.filter.reinit_reasons['persistent_rejection'] = 2
+    node.publish_diagnostics()
+    err = capfd.readouterr().err
+    assert 'WARN' in err and 'filter_model_change +2, filter_stiffness_clamped +1, ' \
+        'reinit_persistent_rejection +2 since the last report; stiffness ' in err, err
+    node.publish_diagnostics()
+    assert 'since the last report' not in capfd.readouterr().err
+
+
 def test_doc_parameter_table_lists_every_parameter():
     doc = os.path.join(os.path.dirname(os.path.dirname(__file__)), 'doc', 'estimator.md')
     with open(doc, encoding='utf-8') as stream:

@@ -563,7 +563,29 @@ class EstimatorNode(Node):
         status = self.diagnostic_status()
         self._pub['diagnostics'].publish(conv.make_diagnostics(
             conv.ns_to_stamp(self.now_ns()), [status]))
+        self._log_filter_events()
         return status
+
+    #: Filter events worth a line in the log (they change the estimate's meaning).
+    _LOGGED = ('model_change', 'stiffness_clamped', 'mass_scale_clamped', 'non_finite_state',
+               'state_out_of_range', 'covariance_not_pd')
+
+    def _log_filter_events(self):
+        """WARN once per diagnostics period when the filter re-initialised, took a model
+        change or clamped its parameters since the last period (counts on /diagnostics)."""
+        f = self.filter
+        now = {f'filter_{k}': f.counters.get(k, 0) for k in self._LOGGED}
+        now.update({f'reinit_{k}': n for k, n in f.reinit_reasons.items()})
+        last = getattr(self, '_logged_events', {})
+        # A filter replaced (nominal_profile changed) starts its counters again.
+        changes = {k: n - last.get(k, 0) for k, n in now.items() if n > last.get(k, 0)}
+        self._logged_events = now
+        if changes:
+            e = f.estimate()
+            self.get_logger().warning(
+                'estimator: ' + ', '.join(f'{k} +{n}' for k, n in sorted(changes.items()))
+                + f' since the last report; stiffness {e.stiffness_n_per_m:.4g} N/m, '
+                f'sinkage {e.sinkage_m * 1e3:.1f} mm')
 
 
 def main(args=None):
