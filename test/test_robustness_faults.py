@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -414,8 +415,14 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller')
             alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
-            peer.spin_for(0.5)
+            # The restarted controller can close its loop (0.6 s) before the simulator has
+            # matched its new publisher (DDS discovery): wait for the simulator to obey,
+            # within the 5 s of the restart target.
+            deadline = time.monotonic() + 5.0
             sim_after = w.diag.fresh(peer, 'simulator')
+            while sim_after.get('force_command_watchdog') != 'ok' and \
+                    time.monotonic() < deadline:
+                sim_after = w.diag.fresh(peer, 'simulator')
         finally:
             loop.stop()
     w.check_outputs()
