@@ -28,8 +28,9 @@ estimator:
     initial_stiffness_n_per_m: 0.0              # N/m
     initial_log_stiffness_sigma: 1.0
     initial_log_mass_sigma: 0.7
-    use_force_command: true
-    force_command_timeout_s: 0.5                # s
+    force_input: measured                       # measured | command | none
+    force_timeout_s: 0.5                        # s
+    actuator_force_noise_n: 50.0                # N
     sensor_timeout_s: 0.1                       # s
     invalid_after_s: 0.5                        # s
     max_stamp_age_s: 1.0                        # s

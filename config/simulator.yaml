@@ -37,6 +37,7 @@ simulator:
     deflection_noise_m: 0.0005
     deflection_velocity_noise_mps: 0.01
     load_noise_n: 50.0
+    actuator_force_noise_n: 50.0
     pressure_noise_pa: 1000.0
     wheel_rate_hz: 200.0
     deflection_rate_hz: 200.0

@@ -1,8 +1,9 @@
-"""Regenerate the parameter tables in README.md from the nodes' schemas.
+"""Regenerate the parameter tables in README.md and doc/NODE.md from the nodes' schemas.
 
     python doc/update_readme.py        # rewrites the blocks between <!-- params:NODE --> markers
 
-test/test_docs.py fails when README.md is out of date with the schemas.
+test/test_docs.py fails when README.md is out of date with the schemas (and each node's test
+when its doc/NODE.md is).
 """
 
 import os
@@ -23,26 +24,34 @@ def tables():
     return {name: markdown_table(modules[name].SCHEMA) for name in NODES}
 
 
-def render(text, generated):
+def render(text, generated, where='README.md'):
     """Replace what stands between each ``<!-- params:NODE -->`` and the next
     ``<!-- /params -->`` with the node's table."""
     for name, table in generated.items():
         start_marker, end_marker = f'<!-- params:{name} -->\n', '<!-- /params -->'
         if text.count(start_marker) != 1:
-            raise SystemExit(f'README.md: marker {start_marker.strip()} not found once')
+            raise SystemExit(f'{where}: marker {start_marker.strip()} not found once')
         head, rest = text.split(start_marker)
         _, tail = rest.split(end_marker, 1)
         text = head + start_marker + table + '\n' + end_marker + tail
     return text
 
 
-def main():
-    with open(README, encoding='utf-8') as stream:
+def update(path, generated):
+    with open(path, encoding='utf-8') as stream:
         text = stream.read()
-    new = render(text, tables())
-    with open(README, 'w', encoding='utf-8') as stream:
+    new = render(text, generated, os.path.relpath(path, os.path.join(HERE, '..')))
+    with open(path, 'w', encoding='utf-8') as stream:
         stream.write(new)
-    print('README.md parameter tables', 'updated' if new != text else 'already up to date')
+    print(os.path.relpath(path, os.path.join(HERE, '..')), 'parameter tables',
+          'updated' if new != text else 'already up to date')
+
+
+def main():
+    generated = tables()
+    update(README, generated)
+    for name in NODES:
+        update(os.path.join(HERE, f'{name}.md'), {name: generated[name]})
 
 
 if __name__ == '__main__':

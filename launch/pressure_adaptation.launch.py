@@ -25,7 +25,6 @@ def generate_launch_description():
     namespace = LaunchConfiguration('namespace')
     sim_time = LaunchConfiguration('use_sim_time')
     passive = PythonExpression(["'", actuation, "' == 'none'"])
-    force = PythonExpression(["'", actuation, "' == 'force'"])
     return LaunchDescription([
         DeclareLaunchArgument('soil', default_value='paper_dense_sand',
                               description='soil profile name'),
@@ -44,7 +43,7 @@ def generate_launch_description():
         Node(package='tyre_soil_ros', executable='estimator', name='estimator',
              namespace=namespace, output='screen',
              parameters=[os.path.join(config, 'estimator.yaml'),
-                         {'use_sim_time': sim_time, 'use_force_command': force}]),
+                         {'use_sim_time': sim_time}]),
         Node(package='tyre_soil_ros', executable='controller', name='controller',
              namespace=namespace, output='screen', condition=UnlessCondition(passive),
              parameters=[os.path.join(config, 'controller.yaml'),

@@ -40,9 +40,11 @@ class Harness:
         self.pressure = self.peer.collect(*itf.PRESSURE_COMMAND)
         self.state = self.peer.collect(*itf.CONTROLLER_STATE)
         self.now = T0
+        # Both ways: the controller closes its loop only once a command subscriber matched.
         assert self.spin_until(lambda: all(
             p.get_subscription_count() > 0 for p in self.pub.values()) and
-            n.count_publishers(itf.FORCE_COMMAND[0]) > 0, 10.0), 'discovery timed out'
+            self.node._pub_force.get_subscription_count() > 0 and
+            self.node._pub_pressure.get_subscription_count() > 0, 10.0), 'discovery timed out'
         self.set_clock(T0)
         if overrides.get('actuation') == 'pressure':
             # Pressure actuation closes the loop only once the tyre pressure is known.
@@ -224,6 +226,30 @@ def test_invalid_estimates_enter_safe_state_and_are_counted(harness):
     values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
     assert values['rejected_flagged_invalid'] == '2'
     assert values['safe_state'] == 'True'
+
+
+@pytest.mark.parametrize('harness', [dict(GAINS, actuation='force')], indirect=True)
+def test_loop_stays_open_until_a_plant_subscribes_to_the_command(harness):
+    """Valid estimates do not close the loop while the command topic has no matched
+    subscriber (a command published before discovery matched the plant is lost)."""
+    h = harness
+    node = h.peer.node
+    for sub in list(node.subscriptions):
+        if sub.topic_name.endswith(itf.FORCE_COMMAND[0]):
+            node.destroy_subscription(sub)
+    assert h.spin_until(lambda: h.node._pub_force.get_subscription_count() == 0, 10.0)
+    h.set_clock(T0 + 10_000_000)
+    assert h.send(0.10, 0.04, update=False)
+    assert h.node.rejections['no_plant'] == 1 and h.node.updates == 0
+    assert h.node.safe and h.node.safe_reason == 'no_plant'
+    values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
+    assert values['safe_reason'] == 'no_plant' and values['rejected_no_plant'] == '1'
+    # The plant appears: the next valid pair closes the loop.
+    h.force = h.peer.collect(*itf.FORCE_COMMAND)
+    assert h.spin_until(lambda: h.node._pub_force.get_subscription_count() == 1, 10.0)
+    h.set_clock(T0 + 20_000_000)
+    assert h.send(0.10, 0.04)
+    assert not h.node.safe and h.node.updates == 1 and h.node.rejections['no_plant'] == 1
 
 
 @pytest.mark.parametrize('harness', [GAINS], indirect=True)

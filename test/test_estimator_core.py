@@ -13,7 +13,9 @@ import pytest
 from tyre_soil_ros.core.errors import ParameterError
 from tyre_soil_ros.core.estimator import (EstimatorConfig, Gating, Noise, SoilStiffnessEKF)
 from tyre_soil_ros.core.model import discretise, state_matrices
+from tyre_soil_ros.core.pid import SinkageController
 from tyre_soil_ros.core.plant import Plant, PlantConfig
+from tyre_soil_ros.core.tuning import controller_config, DEFAULT_GAINS
 
 POS, VEL, LOAD = 0.5e-3, 0.01, 50.0
 F_NOM = 16_929.0
@@ -228,3 +230,57 @@ def test_gate_threshold_and_nis_bounds():
         Gating(gate_chi2=0.5)
     with pytest.raises(ParameterError, match='wheel_position_m'):
         Noise(wheel_position_m=-1.0)
+
+
+def closed_loop_with_late_plant(profiles, delay_s, force_input, seed=3, t_end=8.0):
+    """Loose sand, the shipped force gains answering the filter's estimates at 200 Hz; the
+    plant obeys the commands only ``delay_s`` after the filter starts (t = 1 s; the two-wheel
+    soak failure: commands published before discovery matched the plant). The filter is
+    given the force the plant applied, measured with 50 N noise (``'measured'``), or the
+    commanded one (``'command'``). Returns (mean K ratio over the last 0.5 s, counters)."""
+    soil = profiles['paper_loose_sand']
+    plant = Plant(PlantConfig(soil=soil))
+    ctrl = SinkageController(controller_config(DEFAULT_GAINS['force'], 'force', plant.config))
+    est = SoilStiffnessEKF(EstimatorConfig(soil=soil, noise=Noise(force_noise_n=LOAD)))
+    rng = np.random.default_rng(seed)
+    command, previous, ratios = 0.0, None, []
+    for i in range(int(round(t_end / 1e-3))):
+        load = F_NOM if i * 1e-3 >= 0.5 else 0.0
+        applied = command if i * 1e-3 >= 1.0 + delay_s else 0.0
+        x = plant.step(1e-3, load, applied)
+        t = (i + 1) * 1e-3
+        if (i + 1) % 5 or t < 1.0:
+            continue
+        wheel = np.array([x[0] + rng.normal(0, POS), x[3] + rng.normal(0, VEL)])
+        defl = np.array([x[0] - x[1] + rng.normal(0, POS), x[3] - x[4] + rng.normal(0, VEL)])
+        inputs = (load + rng.normal(0, LOAD), applied + rng.normal(0, LOAD), command)
+        if previous is None:
+            est.reset(wheel, defl, inputs[0])
+        else:
+            est.predict(5e-3, previous[0], previous[1 if force_input == 'measured' else 2])
+            est.update('wheel', wheel)
+            est.update('deflection', defl)
+        previous = inputs
+        e = est.estimate()
+        command = ctrl.update(e.sinkage_m, e.deflection_m, inputs[0], 5e-3).force_n
+        if t > t_end - 0.5:
+            ratios.append(e.stiffness_n_per_m / plant.soil_stiffness())
+    return float(np.mean(ratios)), est.counters
+
+
+@pytest.mark.parametrize('delay_s', [0.0, 0.5, 2.0, 4.0])
+def test_measured_force_keeps_the_stiffness_when_the_plant_obeys_late(profiles, delay_s):
+    """With the applied force as input the filter's model is the plant whatever the command
+    does: K within 2 % at 8 s, no clamp, at most 2 model changes (measured: 1.001, 0, 1)."""
+    ratio, counters = closed_loop_with_late_plant(profiles, delay_s, 'measured')
+    assert abs(ratio - 1.0) < 0.02, ratio
+    assert counters.get('stiffness_clamped', 0) == 0
+    assert counters.get('model_change', 0) <= 2
+
+
+def test_commanded_force_loses_the_stiffness_when_the_plant_obeys_late(profiles):
+    """The failure the measured force removes: the filter assumes 4 s of commands the plant
+    never applied and ends far off (measured: K at 0.03 of the truth, 200+ clamps)."""
+    ratio, counters = closed_loop_with_late_plant(profiles, 4.0, 'command')
+    assert ratio < 0.5, ratio
+    assert counters.get('stiffness_clamped', 0) > 50

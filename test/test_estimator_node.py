@@ -271,25 +271,51 @@ def test_reset_service_and_runtime_parameters(rig):
 
 
 def test_known_inputs_force_pressure_and_prior_changes(rig):
-    """The actuator force is a known input until it is stale; the pressure sets Kt, Ct."""
+    """The measured actuator force drives the prediction until it is stale (the command only
+    with force_input command); the pressure sets Kt, Ct."""
     node, executor, peer, stream, got = rig()
     feed(node, executor, peer, stream, 60)
     force_pub = peer.node.create_publisher(itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0],
                                            itf.FORCE_COMMAND[2])
+    measured_pub = peer.node.create_publisher(itf.ACTUATOR_FORCE_SENSOR[1],
+                                              itf.ACTUATOR_FORCE_SENSOR[0],
+                                              itf.ACTUATOR_FORCE_SENSOR[2])
     pressure_pub = peer.node.create_publisher(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0],
                                               itf.PRESSURE_SENSOR[2])
-    assert peer.spin_until(lambda: node.count_publishers(itf.FORCE_COMMAND[0]) >= 1
+    assert peer.spin_until(lambda: node.count_publishers(itf.ACTUATOR_FORCE_SENSOR[0]) >= 1
                            and (executor.spin_once(timeout_sec=0.0) or True), 10.0)
     t = stream.t_ns
-    force_pub.publish(conv.make_force(conv.ns_to_stamp(t), 'wheel', -2500.0))
-    for _ in range(100):
-        executor.spin_once(timeout_sec=0.005)
-        if node._force is not None:
+    # Measured: 1000 N at t, 1500 N at t + 10 ms.
+    for _ in range(20):
+        if node.received['actuator_force'] >= 2:
             break
-    assert node._force_at(t + NS // 10) == -2500.0
+        measured_pub.publish(conv.make_force(conv.ns_to_stamp(t), 'wheel', 1000.0))
+        measured_pub.publish(conv.make_force(conv.ns_to_stamp(t + NS // 100), 'wheel', 1500.0))
+        for _ in range(20):
+            executor.spin_once(timeout_sec=0.005)
+    assert node.params['force_input'] == 'measured'
+    assert node._force_at(t + NS // 200) == 1000.0          # measured at or before t + 5 ms
+    assert node._force_at(t + NS // 10) == 1500.0
     assert node._force_at(t + NS) == 0.0                  # older than the 0.5 s timeout
-    assert node.set_parameters([Parameter('use_force_command', value=False)])[0].successful
+    # The command topic is subscribed only with force_input command (the controller takes a
+    # matched subscriber for the plant).
+    assert force_pub.get_subscription_count() == 0
+    assert node.set_parameters([Parameter('force_input', value='command')])[0].successful
+    assert node._force_at(t + NS // 10) == 0.0             # no command yet
+    assert peer.spin_until(lambda: force_pub.get_subscription_count() >= 1
+                           and (executor.spin_once(timeout_sec=0.0) or True), 10.0)
+    for _ in range(20):
+        if node.received['force'] >= 1:
+            break
+        force_pub.publish(conv.make_force(conv.ns_to_stamp(t), 'wheel', -2500.0))
+        for _ in range(20):
+            executor.spin_once(timeout_sec=0.005)
+    assert node._force_at(t + NS // 10) == -2500.0
+    assert node._force_at(t + NS) == 0.0
+    assert node.set_parameters([Parameter('force_input', value='none')])[0].successful
     assert node._force_at(t + NS // 10) == 0.0
+    result = node.set_parameters([Parameter('force_input', value='guessed')])[0]
+    assert not result.successful and 'force_input' in result.reason
     # A (low-passed) pressure of 400 kPa moves Kt to the tyre model's Kt(400 kPa).
     tyre = node.filter.config.tyre
     for k in range(1, 350):

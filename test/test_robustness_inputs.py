@@ -147,7 +147,7 @@ def joint(stamp, names, position, velocity):
     return msg
 
 
-# -- estimator: sensors/* and command/actuator_force ----------------------------------------
+# -- estimator: sensors/* -------------------------------------------------------------------
 def estimator_cases():
     """{(topic, reason): [(stamp kind, msg)]}: every kind of bad input for each input."""
     z = conv.ns_to_stamp(0)
@@ -171,13 +171,14 @@ def estimator_cases():
         # 5 m of wheel travel / deflection or 100 m/s: outside what the core accepts.
         cases[(topic, 'impossible')] = [('now', joint(z, [name], [5.0], [0.0])),
                                         ('now', joint(z, [name], [0.05], [100.0]))]
-    for topic in ('load', 'force'):
+    for topic in ('load', 'actuator_force'):
         cases[(topic, 'non_finite')] = [('now', msg) for msg in wrenches_with_bad_fields()]
         cases[(topic, 'out_of_range')] = [('now', conv.make_force(z, 'wheel', 1e9)),
                                           ('now', conv.make_force(z, 'wheel', -1e9))]
         for kind in ('zero', 'future', 'stale'):
             cases[(topic, f'{kind}_stamp')] = [(kind, conv.make_force(z, 'wheel', 1000.0))]
     cases[('load', 'out_of_order')] = [('older', conv.make_force(z, 'wheel', 16_929.0))]
+    cases[('actuator_force', 'out_of_order')] = [('older', conv.make_force(z, 'wheel', 0.0))]
     cases[('pressure', 'non_finite')] = [
         ('now', conv.make_pressure(z, 'wheel', bad)) for bad in BAD_FLOATS] + [
         ('now', conv.make_pressure(z, 'wheel', 276e3, bad)) for bad in BAD_FLOATS]
@@ -211,7 +212,8 @@ ESTIMATE_TOPICS = (itf.ESTIMATE_SINKAGE, itf.ESTIMATE_DEFLECTION, itf.ESTIMATE_S
 
 def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
     """The real simulator feeds the real estimator; the Peer adds bad messages on every input
-    topic of the estimator (sensors/* and command/actuator_force)."""
+    topic of the estimator (sensors/*; command/actuator_force is subscribed only with
+    force_input command, and goes through the same checks as sensors/actuator_force)."""
     sim_args = ['--ros-args', '-p', 'load_scenario:=constant', '-p',
                 'soil_profile:=paper_loose_sand']
     with Peer(domain_id) as peer, \
@@ -224,7 +226,7 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
         pressure_in = peer.collect(*itf.PRESSURE_SENSOR)
         pubs = publishers(peer, {'wheel': itf.WHEEL_SENSOR, 'deflection': itf.DEFLECTION_SENSOR,
                                  'load': itf.LOAD_SENSOR, 'pressure': itf.PRESSURE_SENSOR,
-                                 'force': itf.FORCE_COMMAND})
+                                 'actuator_force': itf.ACTUATOR_FORCE_SENSOR})
         sinkage = outputs[itf.ESTIMATE_SINKAGE[0]]
         assert peer.spin_until(lambda: len(sinkage) > 200 and sinkage[-1].vector.z == 1.0,
                                40.0), 'estimator never valid'
@@ -232,12 +234,12 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
         before = diag.fresh(peer, 'estimator')
         cases = estimator_cases()
         streams = {'wheel': wheel_in, 'deflection': wheel_in, 'load': load_in,
-                   'pressure': pressure_in, 'force': wheel_in}
+                   'pressure': pressure_in, 'actuator_force': load_in}
         for (topic, _reason), msgs in cases.items():
             # 'older': 0.5 s before the newest real message (inside max_stamp_age_s). Sensor
             # topics are best effort (depth 5): each message goes twice, so a starved reader
             # that drops one still sees the other.
-            copies = msgs if topic == 'force' else [m for m in msgs for _ in range(2)]
+            copies = [m for m in msgs for _ in range(2)]
             send_paced(peer, pubs[topic], copies, older=lambda topic=topic: stamp_ns(
                 streams[topic][-1]) - NS // 2)
         peer.spin_for(0.3)
@@ -264,10 +266,8 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
     for (topic, reason), msgs in cases.items():
         key = f'{topic}_rejected_{reason}'
         counted = float(after.get(key, 0)) - float(before.get(key, 0))
-        sent = len(msgs) if topic == 'force' else 2 * len(msgs)
-        if topic == 'force':        # reliable: exact
-            assert counted == sent, f'{key}: {counted} counted, {sent} injected'
-        elif reason in EXACT:       # best effort: every kind seen, never over-counted
+        sent = 2 * len(msgs)
+        if reason in EXACT:       # best effort: every kind seen, never over-counted
             assert len(msgs) <= counted <= sent, f'{key}: {counted} counted, {sent} injected'
         else:
             assert counted >= len(msgs), f'{key}: {counted} counted, {sent} injected'

@@ -9,7 +9,7 @@ from scipy import stats
 from tyre_soil_ros.core.errors import ParameterError
 from tyre_soil_ros.core.sensors import (CommandChannel, NoiseSource, noise_streams,
                                         RateDivider, REJECTION_REASONS, SENSOR_STREAMS,
-                                        TerrainSequence)
+                                        StampedHistory, TerrainSequence)
 
 NS = 1_000_000_000
 
@@ -174,3 +174,16 @@ def test_core_sensors_module_does_not_import_rclpy():
     code = ('import sys, tyre_soil_ros.core.sensors; '
             'sys.exit(1 if any(m.startswith("rclpy") for m in sys.modules) else 0)')
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
+
+
+def test_stamped_history_looks_samples_up_by_stamp():
+    h = StampedHistory(maxlen=3)
+    assert h.at(10, default=-1.0) == -1.0 and h.age_ns(10) is None
+    assert h.append(100, 1.0) and h.append(200, 2.0) and h.append(200, 2.5)
+    assert not h.append(150, 9.0)                  # out of order: refused, nothing lost
+    assert [h.at(t) for t in (99, 100, 199, 200, 10_000)] == [1.0, 1.0, 1.0, 2.5, 2.5]
+    assert h.age_ns(260) == 60
+    assert h.append(300, 3.0) and len(h) == 3      # bounded: the oldest (100) dropped
+    assert h.at(150) == 2.0                        # before every kept sample: the oldest
+    h.clear()
+    assert len(h) == 0 and h.at(300, default=0.5) == 0.5

@@ -129,15 +129,21 @@ def test_sensor_noise_has_the_configured_std(make_node):
     node = make_node(load_scenario='constant', load_n=10000.0, load_noise_n=80.0,
                      pressure_noise_pa=2000.0, deflection_noise_m=0.002,
                      load_rate_hz=1000.0, pressure_rate_hz=1000.0, deflection_rate_hz=1000.0,
-                     truth_rate_hz=1000.0, noise_seed=11)
+                     truth_rate_hz=1000.0, noise_seed=11, actuator_force_noise_n=30.0)
     loads, pressures = capture(node, 'load'), capture(node, 'pressure')
+    forces = capture(node, 'actuator_force')
     deflections, truth = capture(node, 'deflection'), capture(node, 'truth_deflection')
     node.advance(4000)
     n = len(loads)
-    assert n == len(pressures) == len(deflections) == 4000
+    assert n == len(pressures) == len(deflections) == len(forces) == 4000
     load_err = np.array([m.wrench.force.z for _, m in loads]) - 10000.0
     lo, hi = std_bounds(n, 80.0)
     assert lo < load_err.std(ddof=1) < hi and abs(load_err.mean()) < 5 * 80.0 / math.sqrt(n)
+    # The actuator force (0 without force actuation) has its own, independent noise.
+    f_err = np.array([m.wrench.force.z for _, m in forces])
+    lo, hi = std_bounds(n, 30.0)
+    assert lo < f_err.std(ddof=1) < hi and abs(f_err.mean()) < 5 * 30.0 / math.sqrt(n)
+    assert abs(np.corrcoef(f_err, load_err)[0, 1]) < 5 / math.sqrt(n)
     p_err = np.array([m.fluid_pressure for _, m in pressures]) - 276e3
     lo, hi = std_bounds(n, 2000.0)
     assert lo < p_err.std(ddof=1) < hi
@@ -280,8 +286,10 @@ def test_multi_parameter_set_is_all_or_nothing_and_cross_checked(make_node):
 
 
 def test_force_commands_drive_the_plant_and_the_watchdog_falls_back(make_node):
-    node = make_node(actuation='force', load_scenario='constant', command_timeout_s=0.2)
+    node = make_node(actuation='force', load_scenario='constant', command_timeout_s=0.2,
+                     actuator_force_noise_n=0.0)
     node.advance(100)
+    measured = capture(node, 'actuator_force')
     stamp = node.sim_time_ns
     node._on_force_command(force_msg(-5000.0, stamp))
     assert node.force_channel.accepted == 1
@@ -294,6 +302,13 @@ def test_force_commands_drive_the_plant_and_the_watchdog_falls_back(make_node):
     node.advance(500)
     np.testing.assert_allclose(node.plant.x[:3], [ref.wheel_m[-1], ref.soil_m[-1],
                                                   ref.subsoil_m[-1]], atol=1e-12)
+    # sensors/actuator_force (200 Hz) reads the force applied over the step ending at its
+    # stamp: the command while the watchdog held it, 0 after.
+    assert len(measured) == 100
+    for s, msg in measured:
+        applied = -5000.0 if 0 <= s - node.dt_ns - stamp <= 0.2 * NS else 0.0
+        assert msg.wrench.force.z == applied, (s, msg.wrench.force.z)
+    assert {m.wrench.force.z for _, m in measured} == {-5000.0, 0.0}
     assert node.force_channel.state == 'timeout' and node.force_channel.timeouts == 1
     status = node.diagnostic_status()
     assert status.level == DiagnosticStatus.WARN and 'force command timed out' in status.message

@@ -153,9 +153,8 @@ def loop_commands(soil='paper_dense_sand', plant='pressure', actuation='pressure
     params = {
         'simulator': {**sim, **extra.get('simulator', {})},
         # The estimator is not told the soil: its priors come from its own nominal profile.
-        # The controller publishes a force in every mode; only force actuation applies it.
-        'estimator': {**common, 'use_force_command': actuation == 'force',
-                      **extra.get('estimator', {})},
+        # Nor the actuation: it applies the force the simulator measures (0 unless force).
+        'estimator': {**common, **extra.get('estimator', {})},
         'controller': {**common, 'actuation': actuation, **extra.get('controller', {})},
     }
     nodes = NODES if actuation != 'none' else NODES[:2]

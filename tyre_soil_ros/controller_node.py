@@ -22,7 +22,10 @@ Safe state: an estimate older than ``estimate_timeout_s`` (checked by a timer of
 non-finite or out of range, or no estimate yet at start-up -> zero force and the last valid
 pressure are published (stamped with the node clock at each watchdog tick), the reason is
 reported on /diagnostics, and on the next valid pair the controller resumes bumplessly
-(:meth:`SinkageController.resume`).
+(:meth:`SinkageController.resume`). With force or pressure actuation it leaves the safe state
+only once the command topic of that actuation has a matched subscriber (the plant): a command
+published before discovery has matched the plant never arrives, and the loop would wind up
+on a plant that does not answer (safe reason ``no_plant``).
 """
 
 from rclpy.clock import Clock, ClockType
@@ -46,7 +49,7 @@ REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_
            'flagged_invalid', 'out_of_range', 'stamp_not_increasing', 'load_non_finite',
            'load_out_of_range', 'pressure_unknown', 'pressure_non_finite',
            'pressure_out_of_range', 'pressure_zero_stamp', 'pressure_future_stamp',
-           'pressure_stale_stamp')
+           'pressure_stale_stamp', 'no_plant')
 
 # Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
 # (doc/controller.md gives the run and its margins).
@@ -296,6 +299,11 @@ class ControllerNode(Node):
                 self._reject('pressure_unknown', 'no tyre pressure measured yet')
                 return
             self.pressure_known = True
+        if self.safe and not self._plant_listening(v['actuation']):
+            self._reject('no_plant', f'no subscriber matched on the {v["actuation"]} command '
+                         'topic yet')
+            self.safe_reason = 'no_plant'
+            return
         timeout_ns = int(v['estimate_timeout_s'] * NS)
         if self._answered_ns is None or stamp_ns - self._answered_ns > timeout_ns:
             dt = v['watchdog_period_s']   # first step (or after a gap): no history to use
@@ -317,6 +325,11 @@ class ControllerNode(Node):
         self.updates += 1
         self._publish(conv.ns_to_stamp(stamp_ns), s[2] or self._frame, cmd.force_n,
                       cmd.pressure_kpa)
+
+    def _plant_listening(self, actuation):
+        """True when the command topic that drives the plant has a matched subscriber."""
+        pub = {'force': self._pub_force, 'pressure': self._pub_pressure}.get(actuation)
+        return pub is None or pub.get_subscription_count() > 0
 
     # -- safe state -----------------------------------------------------------------------
     def enter_safe(self, reason):

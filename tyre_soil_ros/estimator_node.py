@@ -3,16 +3,20 @@
 The node converts messages and handles time and parameters; the filter is
 :class:`~tyre_soil_ros.core.estimator.SoilStiffnessEKF` (ROS-free). It subscribes to the
 sensors (``sensors/wheel``, ``sensors/deflection``, ``sensors/load``,
-``sensors/tyre_pressure``, best effort) and the known actuator force
-(``command/actuator_force``), never to ground truth, and publishes the estimates
-(``estimate/*``), the innovation statistics and ``/diagnostics`` (tables in doc/estimator.md).
+``sensors/tyre_pressure``, ``sensors/actuator_force``, best effort) and the commanded
+actuator force (``command/actuator_force``), never to ground truth, and publishes the
+estimates (``estimate/*``), the innovation statistics and ``/diagnostics`` (tables in
+doc/estimator.md). The actuator force that drives the prediction is the measured one by
+default (``force_input: measured``): a commanded force is what the plant was asked for, not
+what it applied (a command not yet delivered, dropped or overridden by the plant's watchdog).
 
 Time: the filter runs on measurement stamps. A wheel or deflection message stamped later than
 the filter's time first predicts the filter to that stamp (with the load measured at or
-before the start of the interval and the latest fresh actuator force, held over the
-interval), then updates; one stamped at the filter's time only updates; an older one is
-rejected as out of order. The estimates are published, stamped with the measurement stamp,
-once every live position sensor has reported that stamp. While both position sensors are
+before the start of the interval and the actuator force measured at or before it, or with
+``force_input: command`` the latest fresh command, held over the interval), then updates;
+one stamped at the filter's time only updates; an older one is rejected as out of order.
+The estimates are published, stamped with the measurement stamp, once every live position
+sensor has reported that stamp. While both position sensors are
 silent longer than ``sensor_timeout_s`` a timer predicts the filter forward on the node clock
 (predict-only; estimates stamped with the prediction time) and the estimates are flagged
 invalid once the silence exceeds ``invalid_after_s``.
@@ -33,10 +37,14 @@ from .core.errors import ParameterError, ProfileError
 from .core.estimator import EstimatorConfig, Gating, Noise, SoilStiffnessEKF
 from .core.params import TYRES
 from .core.profiles import load_library
+from .core.sensors import StampedHistory
 from .core.soil import IdentificationOptions
 from .ros_params import Param, ParameterSet
 
 NS = 1_000_000_000
+
+#: Where the actuator force that drives the prediction comes from (parameter force_input).
+FORCE_INPUTS = ('measured', 'command', 'none')
 
 #: Per-topic rejection reasons (stable keys for counters and diagnostics).
 REJECTION_REASONS = ('non_finite', 'wrong_names', 'wrong_length', 'impossible', 'zero_stamp',
@@ -96,10 +104,13 @@ SCHEMA = [
     Param('initial_log_mass_sigma', 0.7, 'Initial std of the log soil-mass scale', '', 1e-3,
           10.0),
     # -- inputs and timing (runtime) ------------------------------------------------------
-    Param('use_force_command', True, 'Apply command/actuator_force as a known input (false '
-          'when the simulator does not use force actuation)'),
-    Param('force_command_timeout_s', 0.5, 'An actuator force older than this is taken as 0 '
-          '(the simulator\'s watchdog)', 's', 0.001, 60.0),
+    Param('force_input', 'measured', 'The actuator force the prediction applies: measured '
+          '(sensors/actuator_force), command (command/actuator_force, for a plant without a '
+          'force sensor) or none (0)', choices=FORCE_INPUTS),
+    Param('force_timeout_s', 0.5, 'An actuator force (measured or commanded) older than this '
+          'is taken as 0 (the simulator\'s command watchdog)', 's', 0.001, 60.0),
+    Param('actuator_force_noise_n', 50.0, 'Std of the actuator force input (enters as process '
+          'noise; the measured force\'s noise)', 'N', 0.0, 1e5),
     Param('sensor_timeout_s', 0.1, 'A sensor silent longer is reported silent; both position '
           'sensors silent: predict-only', 's', 0.001, 60.0),
     Param('invalid_after_s', 0.5, 'Estimates are flagged invalid after this much silence of '
@@ -121,7 +132,8 @@ SCHEMA = [
 NOISE_KEYS = {'wheel_noise_m': 'wheel_position_m', 'wheel_velocity_noise_mps':
               'wheel_velocity_mps', 'deflection_noise_m': 'deflection_m',
               'deflection_velocity_noise_mps': 'deflection_rate_mps',
-              'load_noise_n': 'load_noise_n', 'accel_noise': 'accel_noise',
+              'load_noise_n': 'load_noise_n', 'actuator_force_noise_n': 'force_noise_n',
+              'accel_noise': 'accel_noise',
               'subsoil_accel_noise': 'subsoil_accel_noise', 'stiffness_walk': 'stiffness_walk',
               'mass_walk': 'mass_walk'}
 GATING_KEYS = ('gate_chi2', 'max_consecutive_rejections', 'nis_window', 'nis_alpha',
@@ -129,6 +141,8 @@ GATING_KEYS = ('gate_chi2', 'max_consecutive_rejections', 'nis_window', 'nis_alp
 PRIOR_KEYS = ('initial_stiffness_n_per_m', 'initial_log_stiffness_sigma',
               'initial_log_mass_sigma')
 POSITION_SENSORS = {'wheel': ['wheel'], 'deflection': ['tyre_deflection']}
+#: Input topics by their counter prefix on /diagnostics (force: the command).
+INPUT_TOPICS = ('wheel', 'deflection', 'load', 'pressure', 'actuator_force', 'force')
 
 
 def build_noise(v):
@@ -169,7 +183,7 @@ class EstimatorNode(Node):
         self.filter = SoilStiffnessEKF(build_config(v, self._library))
         self._frame = v['frame_id']
         self.rejections = {topic: Counter() for topic in
-                           ('wheel', 'deflection', 'load', 'pressure', 'force')}
+                           INPUT_TOPICS}
         self.received = Counter()
         self.published = 0
         self.resets = 0
@@ -177,8 +191,8 @@ class EstimatorNode(Node):
         self._pending = {}          # sensor -> (stamp_ns, z) before initialisation
         self._reported = {}         # sensor -> stamp of its last accepted message
         self._rx_ns = {}            # sensor -> node-clock time of its last accepted message
-        self._loads = deque(maxlen=64)
-        self._force = None          # (stamp_ns, value)
+        self._loads = StampedHistory()
+        self._forces = {'measured': StampedHistory(), 'command': StampedHistory(maxlen=1)}
         self._pressure_kpa = None
         self._pressure_stamp = None
         self._applied_pressure = None
@@ -207,7 +221,12 @@ class EstimatorNode(Node):
         sub(itf.LOAD_SENSOR[1], itf.LOAD_SENSOR[0], self._on_load, itf.LOAD_SENSOR[2])
         sub(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0], self._on_pressure,
             itf.PRESSURE_SENSOR[2])
-        sub(itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0], self._on_force, itf.FORCE_COMMAND[2])
+        sub(itf.ACTUATOR_FORCE_SENSOR[1], itf.ACTUATOR_FORCE_SENSOR[0],
+            lambda m: self._on_force('actuator_force', m), itf.ACTUATOR_FORCE_SENSOR[2])
+        # The command topic only while it is the force input: a subscriber there would make
+        # the controller take the estimator for the plant (it waits for a matched one).
+        self._command_sub = None
+        self._subscribe_command(v['force_input'] == 'command')
         self.create_service(Trigger, itf.ESTIMATOR_RESET_SERVICE, self._on_reset)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics, clock=steady)
@@ -229,8 +248,20 @@ class EstimatorNode(Node):
             return str(exc)
         return None
 
+    def _subscribe_command(self, wanted):
+        if wanted and self._command_sub is None:
+            self._command_sub = self.create_subscription(
+                itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0], lambda m: self._on_force('force', m),
+                itf.FORCE_COMMAND[2])
+        elif not wanted and self._command_sub is not None:
+            self.destroy_subscription(self._command_sub)
+            self._command_sub = None
+            self._forces['command'].clear()
+
     def _on_change(self, changed):
         v = self.params.values
+        if 'force_input' in changed:
+            self._subscribe_command(v['force_input'] == 'command')
         if 'nominal_profile' in changed:
             self.filter = SoilStiffnessEKF(build_config(v, self._library))
             self._restart('nominal_profile changed')
@@ -269,42 +300,49 @@ class EstimatorNode(Node):
         if not -1e5 <= load <= 1e6:      # a noisy reading of a small load may be negative
             self.rejections['load']['out_of_range'] += 1
             return
-        if self._loads and t < self._loads[-1][0]:
+        if not self._loads.append(t, load):
             self.rejections['load']['out_of_order'] += 1
             return
-        self._loads.append((t, load))
         self._rx_ns['load'] = self.now_ns()
 
     def _load_at(self, t_ns):
         """Latest measured load stamped at or before t (the oldest known if none)."""
-        if not self._loads:
-            return self.params['nominal_load_n']
-        for stamp, value in reversed(self._loads):
-            if stamp <= t_ns:
-                return value
-        return self._loads[0][1]
+        return self._loads.at(t_ns, self.params['nominal_load_n'])
 
-    def _on_force(self, msg):
-        self.received['force'] += 1
-        t = self._stamp_ok('force', msg.header.stamp)
+    def _on_force(self, topic, msg):
+        """sensors/actuator_force (topic 'actuator_force') or command/actuator_force ('force')."""
+        self.received[topic] += 1
+        t = self._stamp_ok(topic, msg.header.stamp)
         if t is None:
             return
         try:
             force = conv.read_force(msg)
         except conv.MessageError as exc:
-            self.rejections['force'][exc.reason] += 1
+            self.rejections[topic][exc.reason] += 1
             return
         if abs(force) > 1e6:
-            self.rejections['force']['out_of_range'] += 1
+            self.rejections[topic]['out_of_range'] += 1
             return
-        self._force = (t, force)
+        history = self._forces['measured' if topic == 'actuator_force' else 'command']
+        if topic == 'force':
+            history.clear()         # the latest command is what counts, whatever its stamp
+        if not history.append(t, force):
+            self.rejections[topic]['out_of_order'] += 1
+            return
+        self._rx_ns[topic] = self.now_ns()
 
     def _force_at(self, t_ns):
+        """The actuator force held over a prediction from t: the one measured at or before
+        t (force_input measured) or the latest command (command); 0 when older than
+        force_timeout_s or with force_input none."""
         v = self.params.values
-        if not v['use_force_command'] or self._force is None:
+        if v['force_input'] == 'none':
             return 0.0
-        stamp, value = self._force
-        return value if t_ns - stamp <= v['force_command_timeout_s'] * NS else 0.0
+        history = self._forces[v['force_input']]
+        age = history.age_ns(t_ns)
+        if age is None or age > v['force_timeout_s'] * NS:
+            return 0.0
+        return history.at(t_ns)
 
     def _on_pressure(self, msg):
         self.received['pressure'] += 1
@@ -517,7 +555,9 @@ class EstimatorNode(Node):
             problems.append('waiting for wheel and deflection measurements')
         elif silence is not None and silence > v['sensor_timeout_s'] * NS:
             problems.append(f'position sensors silent for {silence / NS:.2f} s (predict-only)')
-        for s in ('load', 'pressure'):
+        silent = ('load', 'pressure') + (
+            ('actuator_force',) if v['force_input'] == 'measured' else ())
+        for s in silent:
             rx = self._rx_ns.get(s)
             if rx is None or self.now_ns() - rx > v['sensor_timeout_s'] * NS:
                 problems.append(f'{s} sensor silent')
@@ -550,7 +590,9 @@ class EstimatorNode(Node):
             values[f'filter_{key}'] = count
         for key, count in sorted(f.reinit_reasons.items()):
             values[f'reinit_{key}'] = count
-        for topic in ('wheel', 'deflection', 'load', 'pressure', 'force'):
+        values['force_input'] = v['force_input']
+        values['force_input_n'] = self._force_at(self.filter_time_ns or 0)
+        for topic in INPUT_TOPICS:
             values[f'{topic}_received'] = self.received[topic]
             for reason, count in sorted(self.rejections[topic].items()):
                 values[f'{topic}_rejected_{reason}'] = count

@@ -35,6 +35,9 @@ DEFLECTION_SENSOR = ('sensors/deflection', JointState, SENSOR)
 LOAD_SENSOR = ('sensors/load', WrenchStamped, SENSOR)
 #: FluidPressure: fluid_pressure = tyre inflation pressure (Pa, gauge), variance = noise^2.
 PRESSURE_SENSOR = ('sensors/tyre_pressure', FluidPressure, SENSOR)
+#: WrenchStamped: force.z = actuator force fa the plant applied over the step ending at the
+#: stamp (N, as command/actuator_force; an actuator load cell), 0 unless actuation is force.
+ACTUATOR_FORCE_SENSOR = ('sensors/actuator_force', WrenchStamped, SENSOR)
 
 # -- simulator: ground truth (evaluation only; estimator and controller never read it) ------
 #: JointState, names ['wheel', 'soil', 'subsoil']: position (m), velocity (m/s),

@@ -118,10 +118,14 @@ SCHEMA = [
     Param('deflection_velocity_noise_mps', 0.01, 'Std of the deflection rate noise', 'm/s',
           0.0, 10.0),
     Param('load_noise_n', 50.0, 'Std of the wheel load noise', 'N', 0.0, 1e5),
+    Param('actuator_force_noise_n', 50.0, 'Std of the measured actuator force '
+          '(sensors/actuator_force, published with sensors/load at load_rate_hz)', 'N', 0.0,
+          1e5),
     Param('pressure_noise_pa', 1000.0, 'Std of the tyre pressure noise', 'Pa', 0.0, 1e5),
     Param('wheel_rate_hz', 200.0, 'Rate of sensors/wheel (simulated time)', 'Hz', 0.1, 1e4),
     Param('deflection_rate_hz', 200.0, 'Rate of sensors/deflection', 'Hz', 0.1, 1e4),
-    Param('load_rate_hz', 200.0, 'Rate of sensors/load', 'Hz', 0.1, 1e4),
+    Param('load_rate_hz', 200.0, 'Rate of sensors/load and sensors/actuator_force', 'Hz',
+          0.1, 1e4),
     Param('pressure_rate_hz', 100.0, 'Rate of sensors/tyre_pressure', 'Hz', 0.1, 1e4),
     Param('truth_rate_hz', 100.0, 'Rate of the ground_truth/* topics', 'Hz', 0.1, 1e4),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
@@ -242,6 +246,7 @@ class SimulatorNode(Node):
         self._pub = {
             'wheel': pub(itf.WHEEL_SENSOR), 'deflection': pub(itf.DEFLECTION_SENSOR),
             'load': pub(itf.LOAD_SENSOR), 'pressure': pub(itf.PRESSURE_SENSOR),
+            'actuator_force': pub(itf.ACTUATOR_FORCE_SENSOR),
             'truth_state': pub(itf.TRUTH_STATE), 'truth_sinkage': pub(itf.TRUTH_SINKAGE),
             'truth_deflection': pub(itf.TRUTH_DEFLECTION),
             'truth_stiffness': pub(itf.TRUTH_STIFFNESS),
@@ -255,6 +260,7 @@ class SimulatorNode(Node):
             'wheel': conv.make_joint_state(stamp, ['wheel'], [0.0], [0.0]),
             'deflection': conv.make_joint_state(stamp, ['tyre_deflection'], [0.0], [0.0]),
             'load': conv.make_force(stamp, self._frame, 0.0),
+            'actuator_force': conv.make_force(stamp, self._frame, 0.0),
             'pressure': conv.make_pressure(stamp, self._frame, 0.0),
             'truth_state': conv.make_joint_state(stamp, itf.MASS_NAMES, [0.0] * 3, [0.0] * 3),
             'truth_sinkage': conv.make_scalar(stamp, self._frame, 0.0),
@@ -343,7 +349,7 @@ class SimulatorNode(Node):
     def _set_noise(self, v):
         self._std = (v['wheel_noise_m'], v['wheel_velocity_noise_mps'], v['deflection_noise_m'],
                      v['deflection_velocity_noise_mps'], v['load_noise_n'],
-                     v['pressure_noise_pa'])
+                     v['pressure_noise_pa'], v['actuator_force_noise_n'])
 
     # -- time -----------------------------------------------------------------------------
     @property
@@ -466,6 +472,7 @@ class SimulatorNode(Node):
             if load_div.tick():
                 stamp = stamp or self._stamp(base_ns, step_ns)
                 self._publish_load(stamp, loads[k + 1])
+                self._publish_actuator_force(stamp, force)
             if pres.tick():
                 stamp = stamp or self._stamp(base_ns, step_ns)
                 self._publish_pressure(stamp)
@@ -510,6 +517,13 @@ class SimulatorNode(Node):
         msg.header.stamp = stamp
         msg.wrench.force.z = load_n + self._noise['load'].sample(self._std[4])
         self._pub['load'].publish(msg)
+
+    def _publish_actuator_force(self, stamp, force_n):
+        # What the actuator's load cell reads: the force applied over the step just done.
+        msg = self._msg['actuator_force']
+        msg.header.stamp = stamp
+        msg.wrench.force.z = force_n + self._noise['actuator_force'].sample(self._std[6])
+        self._pub['actuator_force'].publish(msg)
 
     def _publish_pressure(self, stamp):
         msg = self._msg['pressure']

@@ -3,8 +3,9 @@
 State (8): s = [Zw, Zs, Zss, Zw', Zs', Zss', theta, mu] with theta = ln K_soil, the series
 soil stiffness K_soil = 1/(1/Ks + 1/Kss), and mu = ln of a scale factor on the soil masses
 (Ms, Mss -> e^mu Ms, e^mu Mss), both random walks. Inputs: the measured wheel load F and
-the commanded actuator force fa (held over the step, as the plant does). Measurements: the
-wheel [Zw, Zw'] and the tyre deflection [Zw - Zs, Zw' - Zs'] (velocity parts optional).
+the actuator force fa, measured or commanded (held over the step, as the plant does).
+Measurements: the wheel [Zw, Zw'] and the tyre deflection [Zw - Zs, Zw' - Zs'] (velocity
+parts optional).
 
 What is identifiable (doc/estimator.md): at rest the measurements give Zs = Zw - (Zw - Zs) and
 F, hence only F / Zs = K_soil. How K_soil splits into Ks and Kss shows only in the dynamics
@@ -65,7 +66,8 @@ class Noise:
     Measurement noise: per-sample standard deviations of the sensors. Process noise:
     ``accel_noise`` is the spectral density of a white acceleration disturbance on each mass
     (m/s^2/sqrt(Hz), for model mismatch), ``load_noise_n`` the noise of the measured load that
-    drives the prediction (it enters as process noise through B), ``stiffness_walk`` the
+    drives the prediction (it enters as process noise through B), ``force_noise_n`` that of
+    the actuator force input (the same way; 0 for a force known exactly), ``stiffness_walk`` the
     random-walk density of ln K_soil (1/sqrt(s)), ``mass_walk`` that of the log mass scale.
     """
 
@@ -74,6 +76,7 @@ class Noise:
     deflection_m: float = 0.5e-3
     deflection_rate_mps: float = 0.01
     load_noise_n: float = 50.0
+    force_noise_n: float = 0.0
     accel_noise: float = 0.5
     subsoil_accel_noise: float = 0.05
     stiffness_walk: float = 0.003
@@ -84,6 +87,7 @@ class Noise:
                      'deflection_rate_mps'):
             check('Noise', name, getattr(self, name), 0.0, 1.0, low_open=True)
         check('Noise', 'load_noise_n', self.load_noise_n, 0.0, 1e5)
+        check('Noise', 'force_noise_n', self.force_noise_n, 0.0, 1e5)
         check('Noise', 'accel_noise', self.accel_noise, 0.0, 1e3)
         check('Noise', 'subsoil_accel_noise', self.subsoil_accel_noise, 0.0, 1e3)
         check('Noise', 'stiffness_walk', self.stiffness_walk, 0.0, 10.0)
@@ -440,11 +444,13 @@ class SoilStiffnessEKF:
                 dad_t, dbd_t, dad_m, dbd_m)
 
     def _process_noise(self, dt, bd):
-        """Q: load noise through Bd, white acceleration on each mass, random walk on ln K."""
+        """Q: load and force noise through Bd, white acceleration on each mass, random walk
+        on ln K."""
         n = self._config.noise
         q = np.zeros((NX, NX))
-        b_load = bd[:, 0]
-        q[:6, :6] = np.outer(b_load, b_load) * n.load_noise_n ** 2
+        b_load, b_force = bd[:, 0], bd[:, 1]
+        q[:6, :6] = (np.outer(b_load, b_load) * n.load_noise_n ** 2
+                     + np.outer(b_force, b_force) * n.force_noise_n ** 2)
         # Covariance matching (Mehra 1972): while the innovations are larger than the filter
         # predicts, the acceleration noise is scaled up so the measured states follow the
         # measurements instead of a model that is (for now) wrong.

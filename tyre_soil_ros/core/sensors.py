@@ -1,4 +1,5 @@
-"""ROS-free pieces of the simulator: sensor noise, publish decimation, terrain scripts, commands.
+"""ROS-free pieces of the simulator and the estimator's inputs: sensor noise, publish
+decimation, terrain scripts, commands, stamped input histories.
 
 Everything here is plain Python/numpy so it can be tested without rclpy:
 
@@ -9,12 +10,14 @@ Everything here is plain Python/numpy so it can be tested without rclpy:
 * :class:`TerrainSequence`: a scripted list of ``"TIME_S:PROFILE"`` terrain changes;
 * :class:`CommandChannel`: validation of actuator commands (finite, within limits, plausible
   stamp, in order) with rejection counters by reason, and the command watchdog that drops a
-  command older than a timeout.
+  command older than a timeout;
+* :class:`StampedHistory`: the recent samples of a measured input (load, actuator force),
+  looked up by stamp ("the value measured at or before t").
 
 Times are integer nanoseconds where they are compared (stamps), floats in seconds elsewhere.
 """
 
-from collections import Counter
+from collections import Counter, deque
 import math
 
 import numpy as np
@@ -23,7 +26,9 @@ from .errors import ParameterError
 
 #: The simulated sensors, in the order their noise streams are spawned from the seed.
 SENSOR_STREAMS = ('wheel_position', 'wheel_velocity', 'deflection_position',
-                  'deflection_velocity', 'load', 'pressure')
+                  'deflection_velocity', 'load', 'pressure', 'actuator_force')
+# (New streams go at the end: SeedSequence.spawn gives child i the same stream whatever the
+# count, so adding one leaves the others' noise unchanged for a given seed.)
 
 #: Reasons a command is rejected (stable keys for counters and diagnostics).
 REJECTION_REASONS = ('non_finite', 'out_of_range', 'zero_stamp', 'future_stamp', 'stale_stamp',
@@ -277,3 +282,39 @@ class CommandChannel:
     def rejected_total(self):
         """All rejections of this channel."""
         return sum(self.rejections.values())
+
+
+class StampedHistory:
+    """The last ``maxlen`` samples of a measured input, in stamp order, looked up by stamp.
+
+    ``append`` refuses a sample stamped before the newest one (returns False: out of order);
+    ``at(t)`` is the newest sample stamped at or before t (the oldest known if all are later,
+    ``default`` if there is none); ``age_ns(t)`` is how old the newest sample is at t.
+    """
+
+    def __init__(self, maxlen=64):
+        self._samples = deque(maxlen=int(maxlen))
+
+    def __len__(self):
+        return len(self._samples)
+
+    def clear(self):
+        self._samples.clear()
+
+    def append(self, stamp_ns, value):
+        if self._samples and stamp_ns < self._samples[-1][0]:
+            return False
+        self._samples.append((int(stamp_ns), float(value)))
+        return True
+
+    def at(self, t_ns, default=0.0):
+        if not self._samples:
+            return default
+        for stamp, value in reversed(self._samples):
+            if stamp <= t_ns:
+                return value
+        return self._samples[0][1]
+
+    def age_ns(self, t_ns):
+        """t minus the newest stamp (None without samples)."""
+        return None if not self._samples else t_ns - self._samples[-1][0]
