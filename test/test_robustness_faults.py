@@ -358,7 +358,10 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
                       if m.position[flag] == 1.0 and stamp_ns(m) > t_kill)
     last = max(i for i in range(first_safe) if w.state[i].position[flag] == 0.0)
     gap = (stamp_ns(w.state[first_safe]) - stamp_ns(w.state[last])) / NS
-    assert gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, gap
+    assert gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (
+        f'{gap:.3f} s from the last answer to the first hold; (stamp - kill s, safe) around '
+        'them: ' + str([(round((stamp_ns(m) - t_kill) / NS, 3), m.position[flag])
+                        for m in w.state[max(last - 3, 0):first_safe + 2]]))
     safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]
     assert all(m.position[STATE['output']] == 0.0 for m in safe)
     held = {m.position[STATE['pressure_setpoint']] for m in safe}
