@@ -33,6 +33,19 @@ class Params:
         self.node = node
         self.client = AsyncParameterClient(peer.node, node)
         assert self.client.wait_for_services(timeout_sec=20.0), f'{node} parameter services'
+        # wait_for_services sees the node's request readers; the node's reply writer may not
+        # have matched our reply reader yet, and rmw_fastrtps then drops the reply ("failed to
+        # send response (timeout): client will not receive response"; ros2/rmw_fastrtps#467,
+        # seen once in CI here). Harmless calls of each service, repeated until one is
+        # answered, make sure both directions are matched before the test's own requests.
+        for call in (lambda: self.client.get_parameters(['use_sim_time']),
+                     lambda: self.client.set_parameters([]),
+                     lambda: self.client.set_parameters_atomically([])):
+            for _ in range(10):
+                future = call()
+                if self.peer.spin_until(future.done, 2.0):
+                    break
+            assert future.done(), f'{node}: parameter service never answered'
 
     def _wait(self, future):
         self.peer.spin_until(future.done, 10.0)
