@@ -253,6 +253,94 @@ def test_loop_stays_open_until_a_plant_subscribes_to_the_command(harness):
 
 
 @pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_interleaved_estimate_topics_still_pair(harness):
+    """Sinkage k, sinkage k+1, then deflection k, deflection k+1 (the two topics' callbacks
+    interleaved on a busy machine): both stamps are answered, in order."""
+    h = harness
+    t = T0 + 10_000_000
+    h.set_clock(t)
+    assert h.send(0.10, 0.04)
+    stamps = [t + 5_000_000, t + 10_000_000]
+    h.set_clock(stamps[1])
+    updates = h.node.updates
+    for s in stamps:
+        h.pub['sinkage'].publish(conv.make_scalar(conv.ns_to_stamp(s), 'wheel', 0.10, 1e-4))
+    assert h.spin_until(lambda: len(h.node._estimates['sinkage']) >= 3, 5.0)
+    for s in stamps:
+        h.pub['deflection'].publish(conv.make_scalar(conv.ns_to_stamp(s), 'wheel', 0.04,
+                                                     1e-4))
+    assert h.spin_until(lambda: h.node.updates == updates + 2, 5.0), h.node.rejections
+    assert h.spin_until(lambda: [conv.stamp_to_ns(m.header.stamp)
+                                 for m in h.force[-2:]] == stamps, 5.0), h.force[-2:]
+    assert h.node.rejections['stamp_not_increasing'] == 0
+
+
+def measure_applied(h, stamp_ns, force_n):
+    """Publish sensors/actuator_force (best effort: re-sent until the controller has it)."""
+    pub = getattr(h, 'applied_pub', None)
+    if pub is None:
+        spec = itf.ACTUATOR_FORCE_SENSOR
+        pub = h.applied_pub = h.peer.node.create_publisher(spec[1], spec[0], spec[2])
+        assert h.spin_until(lambda: pub.get_subscription_count() > 0, 10.0)
+    msg = conv.make_force(conv.ns_to_stamp(stamp_ns), 'wheel', force_n)
+    for _ in range(100):
+        pub.publish(msg)
+        if h.spin_until(lambda: h.node.actuator.measured_ns == stamp_ns, 0.05):
+            return
+    raise AssertionError('actuator force not received')
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_force_is_confined_while_the_plant_does_not_apply_it(harness):
+    """The plant measures 0 N applied while the controller commands several kN (deaf to the
+    commands): after actuator_window_s (0.1 s) the plant is not following, the force is
+    confined to 0 +- actuator_tolerance_n / 2 (1 kN; the rate limit takes it there), the
+    status warns. When the plant applies the confined command it follows again and the force
+    is free. Sim time: every stamp and publish time is exact."""
+    h = harness
+    sink, defl = 0.10, 0.04            # e = -0.06 m: Ki e = -60 kN/s
+    t = T0 + 10_000_000
+    h.set_clock(t)
+    assert h.send(sink, defl)           # closes the loop at 0 N
+    for _ in range(20):                 # 0.2 s: the force winds to -3 kN - 19 * 600 N
+        t += 10_000_000
+        h.set_clock(t)
+        assert h.send(sink, defl)
+    assert h.force[-1].wrench.force.z == pytest.approx(1e6 * -0.06 * (0.05 + 0.19))
+    measure_applied(h, t, 0.0)          # every command of [t - 0.1 s, t] is >= 9 kN off
+    assert h.node.actuator.following is False and h.node.actuator.episodes == 1
+    forces = []
+    for _ in range(5):
+        t += 10_000_000
+        h.set_clock(t)
+        assert h.send(sink, defl)
+        forces.append(h.force[-1].wrench.force.z)
+    assert forces[-3:] == [pytest.approx(-1000.0)] * 3, forces   # 1e6 N/s: 10 kN per step
+    status = h.node.diagnostic_status()
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.level == DiagnosticStatus.WARN and 'plant not following' in status.message
+    assert values['actuator_following'] == 'False' and values['actuator_not_following'] == '1'
+    assert float(values['actuator_applied_n']) == 0.0
+    # The plant starts to obey: it applies the -1 kN of the last command.
+    measure_applied(h, t, -1000.0)
+    assert h.node.actuator.following is True
+    t += 10_000_000
+    h.set_clock(t)
+    assert h.send(sink, defl)
+    assert h.force[-1].wrench.force.z < -1000.0 - 100.0     # free again, still integrating
+    values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
+    assert values['actuator_following'] == 'True'
+    # The check only concerns force actuation; switched off, nothing is confined.
+    assert h.node.set_parameters([Parameter('actuator_check', value=False)])[0].successful
+    measure_applied(h, t + 1, 0.0)
+    t += 10_000_000
+    h.set_clock(t)
+    assert h.send(sink, defl)
+    values = {kv.key: kv.value for kv in h.node.diagnostic_status().values}
+    assert values['actuator_following'] == 'unknown'
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
 def test_estimate_age_is_reported_and_warned_above_latency_warn_s(harness):
     """The age of each answered estimate (node clock minus stamp: the loop latency) is on
     /diagnostics, last and largest per diagnostics period; with force actuation an age above

@@ -74,10 +74,23 @@ def set_params(peer, node, **values):
     assert all(r.successful for r in results), [r.reason for r in results]
 
 
-def alive_or_fail(peer, loop, predicate, timeout, what):
+def diag_summary(watch):
+    """The last /diagnostics of each node, shortened: level, message, the non-zero counters
+    and the keys saying why (for a failure message)."""
+    out = {}
+    for node, values in watch.diag.latest.items():
+        keep = {k: v for k, v in values.items()
+                if k in ('_level', '_message', 'valid', 'safe_reason', 'last_rejection')
+                or (('rejected' in k or 'dropped' in k) and v not in ('0', '0.0'))}
+        out[node] = keep
+    return out
+
+
+def alive_or_fail(peer, loop, predicate, timeout, what, watch=None):
     ok = peer.spin_until(lambda: predicate() or bool(loop.failed()), timeout)
     assert not loop.failed(), f'{loop.failed()} exited; logs in {loop.log_dir}'
-    assert ok, f'timed out waiting for {what}'
+    assert ok, f'timed out waiting for {what}' + (
+        '' if watch is None else f'; last /diagnostics: {diag_summary(watch)}')
 
 
 class Watch:
@@ -138,7 +151,7 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'drop')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             n0 = len(w.state)
             peer.spin_for(5.0)          # the force loop settles in ~2.6 s (doc/controller.md)
             relay = w.diag.fresh(peer, 'relay_sensors')
@@ -253,7 +266,7 @@ def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'delay')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             for name, relay, delay in (('L0.3', 'relay_l', 0.3), ('L0.7', 'relay_l', 0.7),
                                        ('S0.3', 'relay_s', 0.3), ('S1.5', 'relay_s', 1.5)):
                 if name == 'S0.3':
@@ -266,7 +279,7 @@ def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
                 alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
             set_params(peer, 'relay_s', delay_s=0.0)
             n = len(w.state)
-            alive_or_fail(peer, loop, lambda: w.closed(n), 20.0, 'the loop to close again')
+            alive_or_fail(peer, loop, lambda: w.closed(n), 20.0, 'the loop to close again', w)
         finally:
             loop.stop()
     w.check_outputs()
@@ -333,7 +346,7 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'kill_estimator')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             peer.spin_for(2.0)          # the pressure moves away from its nominal value
             t_kill = peer.node.get_clock().now().nanoseconds
             kill9(loop, 'estimator')
@@ -343,7 +356,7 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'estimator')
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop', w)
             peer.spin_for(1.0)
         finally:
             loop.stop()
@@ -380,7 +393,7 @@ def test_kill_and_restart_the_simulator(domain_id, tmp_path):
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'kill_simulator')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             kill9(loop, 'simulator')
             assert peer.spin_until(w.safe, 10.0), 'controller not in its safe state'
             peer.spin_for(0.5)
@@ -388,7 +401,7 @@ def test_kill_and_restart_the_simulator(domain_id, tmp_path):
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'simulator')
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop', w)
         finally:
             loop.stop()
     w.check_outputs()
@@ -409,7 +422,7 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'kill_controller')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             kill9(loop, 'controller')
             assert peer.spin_until(
                 lambda: w.diag.get('simulator', 'force_command_watchdog') == 'timeout', 5.0)
@@ -417,7 +430,7 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller')
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop')
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop', w)
             # The restarted controller can close its loop (0.6 s) before the simulator has
             # matched its new publisher (DDS discovery): wait for the simulator to obey,
             # within the 5 s of the restart target.
@@ -464,7 +477,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
         truth = peer.collect(*itf.TRUTH_PRESSURE)
         loop = start(tmp_path, domain_id, commands, 'restart_pressure')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close')
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             peer.spin_for(3.0)
             kill9(loop, 'controller')
             peer.spin_for(1.0)

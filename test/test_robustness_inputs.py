@@ -273,7 +273,7 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
             assert counted >= len(msgs), f'{key}: {counted} counted, {sent} injected'
 
 
-# -- controller: estimate/* and sensors/load --------------------------------------------------
+# -- controller: estimate/*, sensors/load, sensors/actuator_force ----------------------------
 CONTROLLER_OUT = (itf.FORCE_COMMAND, itf.PRESSURE_COMMAND, itf.CONTROLLER_STATE)
 
 
@@ -336,9 +336,11 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         force, pressure, state = (peer.collect(*spec) for spec in CONTROLLER_OUT)
         bad_pubs = publishers(peer, {'sinkage': itf.ESTIMATE_SINKAGE,
                                      'deflection': itf.ESTIMATE_DEFLECTION,
-                                     'load': itf.LOAD_SENSOR})
+                                     'load': itf.LOAD_SENSOR,
+                                     'actuator_force': itf.ACTUATOR_FORCE_SENSOR})
         source = EstimateSource(peer)
         wait_matched(peer, source.pubs)
+        wait_matched(peer, bad_pubs)
         assert peer.spin_until(lambda: state and state[-1].position[STATE['safe_state']] == 0.0,
                                20.0), 'controller never left its safe state'
         before = diag.fresh(peer, 'controller')
@@ -365,6 +367,27 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         send_paced(peer, bad_pubs['load'], [('now', conv.make_force(z, 'wheel', -100.0))] * 2
                    + [('now', conv.make_force(z, 'wheel', 2e7))] * 2, pause=0.005)
         injected['load_out_of_range'] = 4
+        # sensors/actuator_force (the actuator check), best effort, each sent twice: bad
+        # fields, bad stamps, beyond max_load_n, and one stamped before a good one.
+        applied = bad_pubs['actuator_force']
+        bad_applied = {'non_finite': [('now', m) for m in wrenches_with_bad_fields(0.0)],
+                       'out_of_range': [('now', conv.make_force(z, 'wheel', 2e7))]}
+        for kind in ('zero', 'future', 'stale'):
+            bad_applied[f'{kind}_stamp'] = [(kind, conv.make_force(z, 'wheel', 0.0))]
+        for reason, msgs in bad_applied.items():
+            send_paced(peer, applied, [m for m in msgs for _ in range(2)], pause=0.005)
+            injected[f'actuator_force_{reason}'] = 2 * len(msgs)
+        good_ns = []
+
+        def good_then_older():
+            good_ns.append(now_ns(peer))
+            force_n = force[-1].wrench.force.z if force else 0.0   # what it commanded
+            return [('now', conv.make_force(conv.ns_to_stamp(good_ns[-1]), 'wheel', force_n)),
+                    ('older', conv.make_force(z, 'wheel', force_n))]
+        for _ in range(2):
+            pair = good_then_older()
+            send_paced(peer, applied, pair, pause=0.005, older=lambda: good_ns[-1] - 1_000_000)
+        injected['actuator_force_out_of_order'] = 2
         peer.spin_for(0.3)
         after = diag.fresh(peer, 'controller')
         # Burst: estimate pairs at 10x the nominal 200 Hz for 0.5 s, stamped when sent.
@@ -392,14 +415,19 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
     for reason, n in injected.items():
         key = f'rejected_{reason}'
         counted = float(after.get(key, 0)) - float(before.get(key, 0))
-        if reason.startswith('load_'):   # best effort, each sent twice
-            assert n // 2 <= counted <= n, f'{key}: {counted} counted, {n} injected'
+        if reason.startswith(('load_', 'actuator_force_')):   # best effort, each sent twice
+            low = 1 if reason == 'actuator_force_out_of_order' else n // 2
+            assert low <= counted <= n, f'{key}: {counted} counted, {n} injected'
             continue
         total += counted
         assert counted >= 1, f'{key}: not counted'
+        # The old pair is two estimates, and each may pair (the controller keeps the last 8
+        # estimates of each topic to pair interleaved arrivals): counted once or twice.
+        most = 2 * n if reason == 'stamp_not_increasing' else n
         if reason != 'stale_stamp':
-            assert counted <= n, f'{key}: {counted} counted, {n} injected'
-    estimates = sum(n for r, n in injected.items() if not r.startswith('load_'))
+            assert counted <= most, f'{key}: {counted} counted, {n} injected'
+    estimates = sum(n for r, n in injected.items()
+                    if not r.startswith(('load_', 'actuator_force_')))
     assert total >= estimates, f'{total} of {estimates} bad estimates counted'
 
 

@@ -1,7 +1,9 @@
 """The controller node: PID on the estimated sinkage and deflection -> force and pressure.
 
 Reads ``estimate/sinkage`` and ``estimate/deflection`` (Vector3Stamped: x value, y sigma, z
-validity flag) and ``sensors/load`` (the wheel load is a known input); never ground truth.
+validity flag), ``sensors/load`` (the wheel load is a known input) and
+``sensors/actuator_force`` (the force the plant applied: the actuator check); never ground
+truth.
 Publishes, stamped with the stamp of the estimate it answers:
 
 * ``command/actuator_force`` (WrenchStamped force.z, N) and
@@ -12,9 +14,10 @@ Publishes, stamped with the stamp of the estimate it answers:
   ``/diagnostics`` (~1 Hz).
 
 The algorithm is :class:`~tyre_soil_ros.core.pid.SinkageController` (ROS-free); this node
-converts messages, handles time and parameters. It runs on estimate arrival: when the newest
-sinkage and deflection estimates carry the same stamp (within ``stamp_tolerance_s``) and that
-stamp is newer than the last one answered, one PID step is taken with dt = the stamp
+converts messages, handles time and parameters. It runs on estimate arrival: when the
+estimate just received and one of the last few of the other topic carry the same stamp
+(within ``stamp_tolerance_s``; the two topics' messages may be processed interleaved) and
+that stamp is newer than the last one answered, one PID step is taken with dt = the stamp
 difference. In ``target`` mode only the sinkage estimate is needed.
 
 Safe state: an estimate older than ``estimate_timeout_s`` (checked by a timer of period
@@ -26,7 +29,18 @@ reported on /diagnostics, and on the next valid pair the controller resumes bump
 only once the command topic of that actuation has a matched subscriber (the plant): a command
 published before discovery has matched the plant never arrives, and the loop would wind up
 on a plant that does not answer (safe reason ``no_plant``).
+
+Actuator check (force actuation, ``actuator_check``): a matched subscriber does not prove
+delivery, so the controller also reads ``sensors/actuator_force``, the force the plant
+measured it applied, and compares it with the commands it published over the last
+``actuator_window_s`` (:class:`~tyre_soil_ros.core.actuator.ActuatorCheck`). While the
+applied force is more than ``actuator_tolerance_n`` off them the plant is *not following*:
+the force is confined to the applied force +- half the tolerance (the anti-windup tracks what
+the plant really does, so the integrator cannot wind up against a deaf plant) and
+/diagnostics warns. Without that topic nothing is checked.
 """
+
+from collections import deque
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -34,6 +48,7 @@ from rclpy.node import Node
 from . import conversions as conv
 from . import node_main
 from . import interfaces as itf
+from .core.actuator import ActuatorCheck
 from .core.errors import ParameterError
 from .core.params import TYRES
 from .core.pid import (ANTI_WINDUP, ControllerConfig, ERROR_MODES, PidConfig, PressureMapping,
@@ -43,13 +58,18 @@ from .core.tuning import DEFAULT_GAINS
 from .ros_params import Param, ParameterSet
 
 NS = 1_000_000_000
+#: Estimates kept per topic for pairing (8 at 200 Hz: 40 ms of interleaving).
+PAIR_BUFFER = 8
 
 #: Reasons an estimate is rejected or puts the node in its safe state (diagnostic counters).
 REASONS = ('non_finite', 'negative_sigma', 'zero_stamp', 'future_stamp', 'stale_stamp',
            'flagged_invalid', 'out_of_range', 'stamp_not_increasing', 'load_non_finite',
            'load_out_of_range', 'pressure_unknown', 'pressure_non_finite',
            'pressure_out_of_range', 'pressure_zero_stamp', 'pressure_future_stamp',
-           'pressure_stale_stamp', 'no_plant')
+           'pressure_stale_stamp', 'no_plant', 'actuator_force_non_finite',
+           'actuator_force_zero_stamp', 'actuator_force_future_stamp',
+           'actuator_force_stale_stamp', 'actuator_force_out_of_range',
+           'actuator_force_out_of_order')
 
 # Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
 # (doc/controller.md gives the run and its margins).
@@ -104,9 +124,19 @@ SCHEMA = [
           'are a pair', 's', 0.0, 1.0),
     Param('max_sinkage_m', 1.0, 'Estimates with |value| above this are out of range', 'm',
           1e-3, 10.0),
-    Param('max_load_n', 1.0e6, 'Loads above this are out of range', 'N', 1.0, 1e7),
-    Param('load_timeout_s', 1.0, 'Older loads are reported stale (the last one is used)',
-          's', 1e-3, 60.0),
+    Param('max_load_n', 1.0e6, 'Loads (and measured |actuator forces|) above this are out '
+          'of range', 'N', 1.0, 1e7),
+    Param('load_timeout_s', 1.0, 'Older loads are reported stale (the last one is used); '
+          'older measured actuator forces are refused and end the actuator check', 's',
+          1e-3, 60.0),
+    Param('actuator_check', True, 'With force actuation, compare sensors/actuator_force '
+          'with the commands and, while the plant does not follow them, confine the force '
+          'to the applied force +- actuator_tolerance_n / 2'),
+    Param('actuator_tolerance_n', 2000.0, 'A measured actuator force further than this from '
+          'every command of the window means the plant is not following', 'N', 1.0, 1e6),
+    Param('actuator_window_s', 0.1, 'Longest delay from publishing a force command to its '
+          'effect in sensors/actuator_force (transport, plant step, actuator lag)', 's',
+          1e-3, 10.0),
     Param('frame_id', 'wheel', 'header.frame_id of the commands when no estimate gave one',
           read_only=True),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
@@ -142,6 +172,8 @@ class ControllerNode(Node):
                                    on_change=self._on_change)
         v = self.params.values
         self.ctrl = SinkageController(build_config(v))
+        self.actuator = ActuatorCheck(v['actuator_tolerance_n'], v['actuator_window_s'],
+                                      v['load_timeout_s'])
         self._apply_manual(v)
         self.rejections = {reason: 0 for reason in REASONS}
         self.last_rejection = ''
@@ -152,7 +184,10 @@ class ControllerNode(Node):
         # Age (node clock minus stamp) of the estimates answered: the loop latency so far.
         self.estimate_age_ns = None           # of the last one
         self.estimate_age_max_ns = None       # largest since the last /diagnostics
-        self._estimates = {'sinkage': None, 'deflection': None}   # (stamp_ns, value, frame)
+        # The last few estimates per topic, (stamp_ns, value, frame): a deflection estimate
+        # processed after the next sinkage estimate still finds its partner.
+        self._estimates = {'sinkage': deque(maxlen=PAIR_BUFFER),
+                           'deflection': deque(maxlen=PAIR_BUFFER)}
         self._answered_ns = None
         self._last_valid_ns = None
         self._load = float(v['nominal_load_n'])
@@ -176,6 +211,8 @@ class ControllerNode(Node):
                                      lambda msg, key=key: self.on_estimate(key, msg), spec[2])
         self.create_subscription(itf.LOAD_SENSOR[1], itf.LOAD_SENSOR[0], self.on_load,
                                  itf.LOAD_SENSOR[2])
+        self.create_subscription(itf.ACTUATOR_FORCE_SENSOR[1], itf.ACTUATOR_FORCE_SENSOR[0],
+                                 self.on_actuator_force, itf.ACTUATOR_FORCE_SENSOR[2])
         # Until the first valid estimate the held pressure is the tyre's measured one, so a
         # (re)started controller holds what the tyre has instead of jumping to the nominal.
         self.create_subscription(itf.PRESSURE_SENSOR[1], itf.PRESSURE_SENSOR[0],
@@ -197,8 +234,13 @@ class ControllerNode(Node):
         return None
 
     def _on_change(self, changed):
-        self.ctrl.set_config(build_config(self.params.values))
-        self._apply_manual(self.params.values)
+        v = self.params.values
+        self.ctrl.set_config(build_config(v))
+        self._apply_manual(v)
+        self.actuator.configure(v['actuator_tolerance_n'], v['actuator_window_s'],
+                                v['load_timeout_s'])
+        if 'actuation' in changed or 'actuator_check' in changed:
+            self.actuator.reset()
 
     def _apply_manual(self, v):
         if v['automatic']:
@@ -249,6 +291,38 @@ class ControllerNode(Node):
         self._load = load
         self._load_ns = self.now_ns()
 
+    def on_actuator_force(self, msg):
+        """sensors/actuator_force: the force the plant applied, for the actuator check."""
+        try:
+            stamp_ns = conv.check_stamp(msg.header.stamp, self.now_ns(),
+                                        int(self.params['load_timeout_s'] * NS))
+            force = conv.read_force(msg)
+        except conv.MessageError as exc:
+            self._reject('actuator_force_' + exc.reason, str(exc))
+            return
+        if not abs(force) <= self.params['max_load_n']:
+            self._reject('actuator_force_out_of_range', f'measured actuator force {force:g} N '
+                         'beyond max_load_n')
+            return
+        if self.actuator.measured_ns is not None and stamp_ns < self.actuator.measured_ns:
+            self._reject('actuator_force_out_of_order', 'measured actuator force stamped '
+                         'before the previous one')
+            return
+        if self.actuator.measured(stamp_ns, force) and self._checking():
+            if self.actuator.following:
+                self.get_logger().info(f'the plant follows the force commands again '
+                                       f'(applied {force:.0f} N)')
+            else:
+                self.get_logger().warning(
+                    f'the plant is not following the force commands: applied {force:.0f} N, '
+                    f'{self.actuator.offset_n:.0f} N off the commands of the last '
+                    f'{self.params["actuator_window_s"]:g} s; force confined to '
+                    f'+-{self.params["actuator_tolerance_n"] / 2:g} N around it')
+
+    def _checking(self):
+        v = self.params.values
+        return v['actuator_check'] and v['actuation'] == 'force'
+
     def on_estimate(self, key, msg):
         """estimate/sinkage or estimate/deflection arrived: validate, pair, maybe update."""
         v = self.params.values
@@ -270,21 +344,33 @@ class ControllerNode(Node):
             self._reject('out_of_range', f'{key} estimate {value:g} m beyond max_sinkage_m')
             self.enter_safe('out_of_range')
             return
-        self._estimates[key] = (stamp_ns, value, msg.header.frame_id)
-        self._try_update()
+        self._estimates[key].append((stamp_ns, value, msg.header.frame_id))
+        self._try_update(key)
 
-    def _try_update(self):
+    def _pair(self, key, tolerance_ns):
+        """(sinkage, deflection): the estimate of ``key`` just received and the newest one
+        of the other topic stamped within the tolerance of it, or None."""
+        other = 'deflection' if key == 'sinkage' else 'sinkage'
+        new = self._estimates[key][-1]
+        for candidate in reversed(self._estimates[other]):
+            if abs(candidate[0] - new[0]) <= tolerance_ns:
+                return (new, candidate) if key == 'sinkage' else (candidate, new)
+        return None
+
+    def _try_update(self, key):
         v = self.params.values
-        s = self._estimates['sinkage']
-        d = self._estimates['deflection']
-        if s is None:
-            return
         if v['mode'] == 'deflection':
-            if d is None or abs(s[0] - d[0]) > v['stamp_tolerance_s'] * NS:
+            pair = self._pair(key, v['stamp_tolerance_s'] * NS)
+            if pair is None:
                 return
+            s, d = pair
             stamp_ns = max(s[0], d[0])
             deflection = d[1]
         else:
+            if not self._estimates['sinkage']:
+                return
+            s = self._estimates['sinkage'][-1]
+            d = self._estimates['deflection'][-1] if self._estimates['deflection'] else None
             stamp_ns = s[0]
             deflection = d[1] if d is not None else 0.0
         if self._answered_ns is not None and stamp_ns <= self._answered_ns:
@@ -320,8 +406,9 @@ class ControllerNode(Node):
                                    f'({self.safe_reason})')
             self.safe_reason = ''
             self._apply_manual(v)
+        limits = self.actuator.limits(self.now_ns()) if self._checking() else None
         cmd = self.ctrl.update(s[1], deflection, self._load, dt,
-                               feedforward=v['feedforward_n'])
+                               feedforward=v['feedforward_n'], limits=limits)
         self.updates += 1
         self._publish(conv.ns_to_stamp(stamp_ns), s[2] or self._frame, cmd.force_n,
                       cmd.pressure_kpa)
@@ -341,7 +428,8 @@ class ControllerNode(Node):
         self.safe = True
         self.safe_reason = reason
         self.ctrl.hold()
-        self._estimates = {'sinkage': None, 'deflection': None}
+        for history in self._estimates.values():
+            history.clear()
         self._publish(conv.ns_to_stamp(self.now_ns()), self._frame, 0.0,
                       self.ctrl.pressure.value)
 
@@ -360,6 +448,7 @@ class ControllerNode(Node):
     def _publish(self, stamp, frame, force_n, pressure_kpa):
         self.last_force = float(force_n)
         self.last_pressure_kpa = float(pressure_kpa)
+        self.actuator.commanded(self.now_ns(), self.last_force)
         self._pub_force.publish(conv.make_force(stamp, frame, force_n))
         if self.pressure_known:
             self._pub_pressure.publish(conv.make_pressure(stamp, frame, pressure_kpa * 1e3))
@@ -389,6 +478,11 @@ class ControllerNode(Node):
                 and age_max > v['latency_warn_s'] * NS:
             problems.append(f'estimates answered up to {age_max / 1e6:.0f} ms after their '
                             f'measurement (latency_warn_s {v["latency_warn_s"] * 1e3:g} ms)')
+        checking = self._checking() and self.actuator.known(now)
+        following = self.actuator.following if checking else None
+        if following is False:
+            problems.append(f'plant not following the force commands: applied '
+                            f'{self.actuator.applied_n:.0f} N, force confined around it')
         t = self.ctrl.pid.terms
         values = {'safe_state': self.safe, 'safe_reason': self.safe_reason,
                   'safe_entries': self.safe_entries, 'updates': self.updates,
@@ -403,7 +497,11 @@ class ControllerNode(Node):
                   'last_rejection': self.last_rejection,
                   'estimate_age_ms': None if self.estimate_age_ns is None
                   else self.estimate_age_ns / 1e6,
-                  'estimate_age_max_ms': None if age_max is None else age_max / 1e6}
+                  'estimate_age_max_ms': None if age_max is None else age_max / 1e6,
+                  'actuator_following': 'unknown' if following is None else following,
+                  'actuator_applied_n': self.actuator.applied_n,
+                  'actuator_offset_n': self.actuator.offset_n,
+                  'actuator_not_following': self.actuator.episodes}
         for reason, count in self.rejections.items():
             values[f'rejected_{reason}'] = count
         level = 'warn' if problems else 'ok'

@@ -430,9 +430,12 @@ class SinkageController:
         self.pressure.rate = config.pressure_rate_kpa_per_s
         self.pressure.value = config.mapping.ctis.clamp(self.pressure.value)
 
-    def update(self, sinkage_m, deflection_m, load_n, dt, feedforward=0.0):
+    def update(self, sinkage_m, deflection_m, load_n, dt, feedforward=0.0, limits=None):
         """One step; returns the :class:`Command`.
 
+        ``limits`` (low, high) optionally confines the force further for this step (e.g.
+        :meth:`ActuatorCheck.limits <tyre_soil_ros.core.actuator.ActuatorCheck.limits>`
+        while the plant does not follow); the anti-windup sees it like any limit.
         Every input is checked before any state changes: a refused update leaves the PID and
         the pressure setpoint exactly as they were.
         """
@@ -440,7 +443,14 @@ class SinkageController:
         check('SinkageController', 'load_n', load_n, 0.0, None)
         setpoint, measurement = error_inputs(cfg.mode, sinkage_m, deflection_m,
                                              cfg.target_sinkage_m)
-        limits = cfg.mapping.force_limits(load_n) if cfg.actuation == 'pressure' else None
+        if limits is not None:
+            limits = (_finite('SinkageController', 'limits[0]', limits[0]),
+                      _finite('SinkageController', 'limits[1]', limits[1]))
+        if cfg.actuation == 'pressure':
+            mapped = cfg.mapping.force_limits(load_n)
+            if mapped is not None:
+                limits = mapped if limits is None else (max(mapped[0], limits[0]),
+                                                        min(mapped[1], limits[1]))
         force = self.pid.update(setpoint, measurement, dt, feedforward, limits)
         pressure = self.pressure.update(cfg.mapping.pressure_kpa(force, load_n), dt)
         return Command(force_n=force, pressure_kpa=pressure, terms=self.pid.terms)

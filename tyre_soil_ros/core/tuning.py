@@ -180,7 +180,7 @@ def controller_config(gains, actuation='force', plant_config=None, limits=(-5e4,
 
 
 def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
-             load=None, diverge_m=2.0, delay_s=0.0):
+             load=None, diverge_m=2.0, delay_s=0.0, deaf_s=0.0, actuator_check=None):
     """Simulate the plant under a load with a :class:`ControllerConfig` (None: passive).
 
     ``load`` is a callable F(t) (default: the step 0 -> nominal load at t = 0). The
@@ -190,10 +190,17 @@ def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
     delays): a command reaches the plant that much later, the plant being passive (zero
     force, the current pressure) before the first one arrives. The run stops early
     (``diverged``) if |Zw| exceeds ``diverge_m``; the remaining samples repeat the last state.
+
+    ``deaf_s``: the plant ignores every command until then (passive, as before the first
+    one arrives): a command link not yet delivering. ``actuator_check``: an
+    :class:`~tyre_soil_ros.core.actuator.ActuatorCheck` fed with the commands and the force
+    applied over each step (the plant's measurement, stamped at the step's end); its
+    :meth:`~tyre_soil_ros.core.actuator.ActuatorCheck.limits` confine the controller's force.
     """
     check('run_loop', 'duration_s', duration_s, 0.0, 1e5, low_open=True)
     check('run_loop', 'dt', dt, 0.0, 1.0, low_open=True)
     check('run_loop', 'delay_s', delay_s, 0.0, 10.0)
+    check('run_loop', 'deaf_s', deaf_s, 0.0, 1e5)
     if load is None:
         load_n = plant_config.nominal_load_n
 
@@ -212,18 +219,26 @@ def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
         t = i * dt
         f_load = float(load(t))
         if ctrl is not None:
-            cmd = ctrl.update(plant.sinkage_m, plant.deflection_m, f_load, dt)
+            t_ns = int(round(t * 1e9))
+            limits = None if actuator_check is None else actuator_check.limits(t_ns)
+            cmd = ctrl.update(plant.sinkage_m, plant.deflection_m, f_load, dt, limits=limits)
             command = cmd.force_n
+            if actuator_check is not None:
+                actuator_check.commanded(t_ns, cmd.force_n)
             if ctrl.config.actuation == 'force':
                 in_flight.append((cmd.force_n, None))
             else:
                 in_flight.append((0.0, cmd.pressure_kpa))
             force, setpoint = in_flight.popleft()
+            if t < deaf_s:
+                force, setpoint = 0.0, None
         rows[i] = (t, plant.sinkage_m, plant.deflection_m, f_load, force, command,
                    plant.pressure_kpa, plant.pressure_kpa if setpoint is None else setpoint)
         if i == steps:
             break
         plant.step(dt, f_load, force, setpoint)
+        if actuator_check is not None:
+            actuator_check.measured(int(round((t + dt) * 1e9)), force)
         if not abs(plant.x[0]) < diverge_m:
             rows[i + 1:] = rows[i]
             rows[i + 1:, 0] = np.arange(i + 1, steps + 1) * dt
