@@ -58,6 +58,20 @@ def test_a_deaf_plant_is_not_following_and_the_force_is_confined_around_what_it_
     assert check.episodes == 1
 
 
+def test_a_batch_stepping_plant_applies_commands_newer_than_the_stamp():
+    """The simulator integrates its steps in batches at each timer tick and stamps them back
+    over the tick: a step stamped T can apply a command published after T (before the
+    measurement arrived). Comparing only with the commands up to T made the first session-4
+    soak log false 'not following' episodes at every loop start; the span runs to the
+    reception."""
+    check = ActuatorCheck(TOL, window_s=0.1)
+    commanded(check, [0.0] * 20 + [5000.0])           # 5 kN published at 100 ms
+    assert not check.measured(98 * MS, 5000.0, received_ns=101 * MS)
+    assert check.following is True and check.episodes == 0
+    assert check.span(98 * MS) == (0.0, 0.0)           # up to the stamp only: 5 kN off
+    assert check.span(98 * MS, 101 * MS) == (0.0, 5000.0)
+
+
 def test_hysteresis_between_a_quarter_and_the_whole_tolerance():
     check = ActuatorCheck(TOL, window_s=0.05)
     commanded(check, [10_000.0] * 40)

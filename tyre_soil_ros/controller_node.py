@@ -33,7 +33,8 @@ on a plant that does not answer (safe reason ``no_plant``).
 Actuator check (force actuation, ``actuator_check``): a matched subscriber does not prove
 delivery, so the controller also reads ``sensors/actuator_force``, the force the plant
 measured it applied, and compares it with the commands it published over the last
-``actuator_window_s`` (:class:`~tyre_soil_ros.core.actuator.ActuatorCheck`). While the
+``actuator_window_s`` before its stamp until it arrived
+(:class:`~tyre_soil_ros.core.actuator.ActuatorCheck`). While the
 applied force is more than ``actuator_tolerance_n`` off them the plant is *not following*:
 the force is confined to the applied force +- half the tolerance (the anti-windup tracks what
 the plant really does, so the integrator cannot wind up against a deaf plant) and
@@ -293,8 +294,9 @@ class ControllerNode(Node):
 
     def on_actuator_force(self, msg):
         """sensors/actuator_force: the force the plant applied, for the actuator check."""
+        now = self.now_ns()
         try:
-            stamp_ns = conv.check_stamp(msg.header.stamp, self.now_ns(),
+            stamp_ns = conv.check_stamp(msg.header.stamp, now,
                                         int(self.params['load_timeout_s'] * NS))
             force = conv.read_force(msg)
         except conv.MessageError as exc:
@@ -308,7 +310,7 @@ class ControllerNode(Node):
             self._reject('actuator_force_out_of_order', 'measured actuator force stamped '
                          'before the previous one')
             return
-        if self.actuator.measured(stamp_ns, force) and self._checking():
+        if self.actuator.measured(stamp_ns, force, now) and self._checking():
             if self.actuator.following:
                 self.get_logger().info(f'the plant follows the force commands again '
                                        f'(applied {force:.0f} N)')

@@ -10,10 +10,13 @@ writer can see the reader before the reader has seen the writer.
 
 The proof is the plant's own measurement of the force it applied (``sensors/actuator_force``,
 an actuator load cell). :class:`ActuatorCheck` compares each measurement, stamped at the end
-of the interval it covers, with the commands published over the ``window_s`` before that
-stamp (and the one in force when the window began): ``window_s`` is the longest expected
-delay from publishing a command to its effect being measured (transport, the plant's step,
-an actuator lag). The plant *follows* while the measured force lies within the span of those
+of the interval it covers, with the commands published from ``window_s`` before that stamp
+(the one in force then included) until the measurement was received: ``window_s`` is the
+longest expected delay from publishing a command to its effect being measured (transport,
+the plant's step, an actuator lag), and the span runs up to the reception, not the stamp,
+because a plant that integrates in batches (the simulator catches up on its steps at each
+timer tick and stamps them back over the tick) applies to a step stamped T a command it
+received after T. The plant *follows* while the measured force lies within the span of those
 commands widened by ``tolerance_n``; a measurement further off marks it *not following*, and
 it follows again once a measurement lies within ``tolerance_n / 4`` of the span (hysteresis).
 
@@ -73,12 +76,14 @@ class ActuatorCheck:
         while len(commands) > 1 and commands[1][0] <= horizon:
             commands.popleft()
 
-    def span(self, stamp_ns):
-        """(lowest, highest) command that can be in effect at ``stamp_ns``, None if none."""
+    def span(self, stamp_ns, received_ns=None):
+        """(lowest, highest) command that can be in a measurement stamped ``stamp_ns`` and
+        received at ``received_ns`` (default: the stamp), None if none."""
         start = stamp_ns - self.window_ns
+        until = stamp_ns if received_ns is None else max(stamp_ns, received_ns)
         low = high = None
         for t, force in reversed(self._commands):
-            if t > stamp_ns:
+            if t > until:
                 continue
             low = force if low is None else min(low, force)
             high = force if high is None else max(high, force)
@@ -86,15 +91,16 @@ class ActuatorCheck:
                 break
         return None if low is None else (low, high)
 
-    def measured(self, stamp_ns, force_n):
-        """The plant measured ``force_n`` applied over the interval ending at ``stamp_ns``.
+    def measured(self, stamp_ns, force_n, received_ns=None):
+        """The plant measured ``force_n`` applied over the interval ending at ``stamp_ns``;
+        the measurement was received at ``received_ns`` (default: the stamp).
 
         Returns True when this measurement found the plant not following, or following
         again after it did not (the first comparison finding it following is no news).
         """
         self.applied_n = float(force_n)
         self.measured_ns = int(stamp_ns)
-        span = self.span(stamp_ns)
+        span = self.span(stamp_ns, received_ns)
         if span is None:                  # nothing commanded yet: nothing to compare
             return False
         self.offset_n = max(span[0] - force_n, force_n - span[1], 0.0)

@@ -238,7 +238,7 @@ def run_loop(plant_config: PlantConfig, control=None, duration_s=3.0, dt=2e-3,
             break
         plant.step(dt, f_load, force, setpoint)
         if actuator_check is not None:
-            actuator_check.measured(int(round((t + dt) * 1e9)), force)
+            actuator_check.measured(int(round((t + dt) * 1e9)), force)   # received at once
         if not abs(plant.x[0]) < diverge_m:
             rows[i + 1:] = rows[i]
             rows[i + 1:, 0] = np.arange(i + 1, steps + 1) * dt
