@@ -246,8 +246,8 @@ class VehiclePlanner:
         """(lo, lo constraint, hi, hi constraint) of a channel: its wheels' intersection.
         ParameterError when they leave no pressure."""
         lo, lo_name, hi, hi_name = -math.inf, '', math.inf, ''
-        for w in wheels:
-            a, a_name, b, b_name = admissible_interval(self.model, loads[w], v_kmh)
+        for load in sorted({loads[w] for w in wheels}):
+            a, a_name, b, b_name = admissible_interval(self.model, load, v_kmh)
             if a > lo:
                 lo, lo_name = a, a_name
             if b < hi:
@@ -277,11 +277,21 @@ class VehiclePlanner:
 
     def resistance_n(self, soils, loads, wheels, pressure_kpa):
         """Sum of the wheels' R (N) at one pressure, and the largest sinkage (m)."""
-        total, sink = 0.0, 0.0
+        r, z = self.resistances(soils, loads, wheels, [pressure_kpa])
+        return float(r[0]), float(z[0])
+
+    def resistances(self, soils, loads, wheels, pressures_kpa):
+        """Sums of the wheels' R (N) and their largest sinkage (m) at each pressure (two
+        arrays); wheels on one soil under one load are computed once."""
+        groups = {}
         for w in wheels:
-            c = self.model.curve(soils[w], loads[w], [pressure_kpa])
-            total += float(c['total_resistance_N'][0])
-            sink = max(sink, float(c['sinkage_m'][0]))
+            key = (soil_key(soils[w]), loads[w])
+            groups.setdefault(key, [w, 0])[1] += 1
+        total = sink = 0.0
+        for first, count in groups.values():
+            c = self.model.curve(soils[first], loads[first], pressures_kpa)
+            total = total + count * c['total_resistance_N']
+            sink = np.maximum(sink, c['sinkage_m'])
         return total, sink
 
     def optimum(self, soils, loads, wheels, v_kmh, lo, hi):
@@ -303,8 +313,7 @@ class VehiclePlanner:
         if hi - lo <= self.model.xatol_kpa:
             return lo, 'channel_min'
         grid = np.linspace(lo, hi, self.model.grid_points)
-        total = sum(self.model.curve(soils[w], loads[w], grid)['total_resistance_N']
-                    for w in wheels)
+        total = self.resistances(soils, loads, wheels, grid)[0]
         i = int(np.argmin(total))
 
         def f(p):
@@ -392,8 +401,8 @@ class VehiclePlanner:
                 setpoints[w] = target
             r_now = r_set = sink = math.nan
             if plan['estimated']:
-                r_now = self.resistance_n(soils, loads, wheels, p_now)[0]
-                r_set, sink = self.resistance_n(soils, loads, wheels, target)
+                r, z = self.resistances(soils, loads, wheels, [p_now, target])
+                r_now, r_set, sink = float(r[0]), float(r[1]), float(z[1])
                 total_now += r_now
                 total_set += r_set
             else:
