@@ -199,11 +199,14 @@ class Route:
         return out
 
     def sample(self, dt_s, until_s=None):
-        """Times (0, dt, ... until the end, default the route's duration) with the distance,
+        """Times (0, dt, ... and the end, default the route's duration) with the distance,
         speed and acceleration at each: four arrays."""
         dt = check(f'Route {self.name!r}', 'dt_s', dt_s, 0.0, None, low_open=True)
         end = self.duration_s if until_s is None else until_s
         times = np.arange(0.0, end + 0.5 * dt, dt)
+        times = times[times <= end]
+        if end - times[-1] > 1e-9 * max(end, 1.0):
+            times = np.append(times, end)          # the last sample at the end
         states = np.array([self._state(t) for t in times])
         return times, states[:, 0], states[:, 1], states[:, 2]
 
@@ -309,7 +312,8 @@ class WheelSchedule:
 def wheel_schedules(vehicle, route, dt_s=0.1, until_s=None):
     """wheel -> :class:`WheelSchedule` for driving ``route`` with ``vehicle``; loads with
     the longitudinal transfer of the route's acceleration. ``until_s`` default: until the
-    last axle reaches the route's end."""
+    last axle reaches the route's end, or the route's duration when the vehicle stops at
+    the end (the rear axle then stands a wheelbase short of it)."""
     if until_s is None:
         until_s = route.time_at(route.length_m + vehicle.wheelbase_m)
         if not math.isfinite(until_s):

@@ -33,7 +33,8 @@ with ``per_wheel``; ``Vehicle.pressure_groups``):
    shows a soil ahead whose optimum is lower and the compressor cannot finish the rise
    before the channel gets there (the air would be vented again). (c) While the reserve is
    below its brake-priority threshold an inflation cannot be delivered; it is still
-   planned (the CTIS starts when the reserve recovers) and flagged.
+   planned (the CTIS starts when the reserve recovers) and flagged. Rule (b) looks ahead
+   in the map, so it acts only with ``preview`` on.
 5. **Speed advisory.** Each channel's highest safe speed at its measured pressure (the
    speed table at each wheel's load, ``advisory_tolerance_kpa`` as the single-wheel
    planner), and the vehicle's: the lowest of its channels'.
@@ -451,7 +452,7 @@ class VehiclePlanner:
         target, binding = self.optimum(soils, loads, wheels, v_kmh, lo, hi)
         plan.update(target=target, optimum=target, binding=binding)
         ahead = self._ahead(group, distance_m, soil_map, speed_mps)
-        if cfg.preview and ahead is not None:
+        if ahead is not None:
             d_change, soil_next, time_to = ahead
             nxt = {w: soil_next for w in wheels}
             p_next, b_next = self.optimum(nxt, loads, wheels, v_kmh, lo, hi)
@@ -466,8 +467,10 @@ class VehiclePlanner:
 
     def _ahead(self, group, distance_m, soil_map, speed_mps):
         """(distance, soil, time to reach s) of the next change the map holds ahead of a
-        channel, or None (no map, no distance, standing still, nothing ahead)."""
-        if soil_map is None or distance_m is None or speed_mps <= 0.0:
+        channel, or None (preview off, no map, no distance, standing still, nothing
+        ahead)."""
+        if (not self.config.preview or soil_map is None or distance_m is None
+                or speed_mps <= 0.0):
             return None
         position = distance_m - self.offsets[group]
         nxt = soil_map.next_change(position)

@@ -50,7 +50,7 @@ KMH = 3.6
 @dataclass(frozen=True)
 class DriveConfig:
     """``dt_s``: step; ``decision_period_s``: the planner's period (as the planner node's
-    0.1 s); ``window_m``: the stretch after each soil change the preview gain is measured
+    0.1 s; one below dt decides at every step); ``window_m``: the stretch after each soil change the preview gain is measured
     over; ``ctis``: the valve lag and range of every tyre."""
 
     dt_s: float = 0.1
@@ -60,7 +60,8 @@ class DriveConfig:
 
     def __post_init__(self):
         check('DriveConfig', 'dt_s', self.dt_s, 0.0, 10.0, low_open=True)
-        check('DriveConfig', 'decision_period_s', self.decision_period_s, self.dt_s, 600.0)
+        check('DriveConfig', 'decision_period_s', self.decision_period_s, 0.0, 600.0,
+              low_open=True)
         check('DriveConfig', 'window_m', self.window_m, 0.0, 1e5, low_open=True)
 
 
@@ -194,6 +195,11 @@ def _window_mask(result, route, offset, window_m):
     return mask
 
 
+def _mean(values):
+    """Mean, or 0.0 for no values (a route without soil changes)."""
+    return float(np.mean(values)) if values.size else 0.0
+
+
 def compare(vehicle, route, library, model=None, config=None, planner_config=None):
     """The three drives and their figures (JSON-ready dict; module docstring)."""
     config = DriveConfig() if config is None else config
@@ -215,8 +221,8 @@ def compare(vehicle, route, library, model=None, config=None, planner_config=Non
             'energy_kj_per_km_by_axle': by_axle,
             'rear_axle_energy_kj': r.energy_j(rear) / 1e3,
             'rear_axle_mean_resistance_n': float(np.mean(rear_r)),
-            'rear_axle_mean_resistance_after_changes_n': float(np.mean(rear_r[mask])),
-            'rear_axle_mean_sinkage_after_changes_mm': float(1e3 * np.mean(rear_z[mask])),
+            'rear_axle_mean_resistance_after_changes_n': _mean(rear_r[mask]),
+            'rear_axle_mean_sinkage_after_changes_mm': _mean(1e3 * rear_z[mask]),
             'rear_axle_peak_sinkage_mm': float(1e3 * np.max(rear_z)),
             'final_reserve_kpa': float(r.reserve_kpa[-1]),
             'min_reserve_kpa': float(np.min(r.reserve_kpa)),
