@@ -100,8 +100,8 @@ def test_tandem_transfer_splits_by_static_load():
 
 
 def test_three_independent_axles_are_a_rigid_body():
-    axles = (Axle('a', 0.0, ('al', 'ar'), 20000.0, 0.4), Axle('b', 1.5, ('bl', 'br'), 20000.0,
-                                                             0.3),
+    axles = (Axle('a', 0.0, ('al', 'ar'), 20000.0, 0.4),
+             Axle('b', 1.5, ('bl', 'br'), 20000.0, 0.3),
              Axle('c', 4.0, ('cl', 'cr'), 25000.0, 0.3))
     v = Vehicle('three', axles, payload_n=6000.0, cg_height_m=1.2)
     static = v.static_axle_loads()

@@ -258,8 +258,8 @@ def test_adaptive_saves_energy_on_soft_soil_and_passive_holds_its_pressure():
 
 def test_6x6_drive_runs_per_wheel():
     route = load_route(repo_path('config', 'routes', 'demo_route.yaml'))
-    r = drive(V6, route, LIBRARY, 'preview', config=DriveConfig(dt_s=0.5,
-                                                               decision_period_s=0.5))
+    r = drive(V6, route, LIBRARY, 'preview',
+              config=DriveConfig(dt_s=0.5, decision_period_s=0.5))
     assert set(r.pressure_kpa) == set(V6.wheels)
     for w in V6.wheels:
         assert np.all(r.setpoint_kpa[w] >= r.p_min_kpa[w] - 1e-6)

@@ -50,8 +50,9 @@ KMH = 3.6
 @dataclass(frozen=True)
 class DriveConfig:
     """``dt_s``: step; ``decision_period_s``: the planner's period (as the planner node's
-    0.1 s; one below dt decides at every step); ``window_m``: the stretch after each soil change the preview gain is measured
-    over; ``ctis``: the valve lag and range of every tyre."""
+    0.1 s; one below dt decides at every step); ``window_m``: the stretch after each soil
+    change the preview gain is measured over; ``ctis``: the valve lag and range of every
+    tyre."""
 
     dt_s: float = 0.1
     decision_period_s: float = 0.1
