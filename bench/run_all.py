@@ -4,6 +4,7 @@
 
 Runs, each as its own process with this source tree first on PYTHONPATH: bench_model.py
 (offline model speed), bench_mobility.py (time per mobility-optimal pressure decision),
+bench_vehicle.py (time per vehicle-planner decision, per CTIS channel),
 bench_estimator.py (the estimator's accuracy and cost, if present; owned by the estimator),
 bench_quality.py (closed loop vs passive), bench_ros_loop.py (the ROS
 loop: rate, jitter, latency, CPU, memory, executors) and bench_startup.py (node start-up
@@ -28,6 +29,7 @@ from common import (BENCH_DIR, machine_info, markdown_table, read_result, REPO, 
 BENCHES = [
     ('model', 'bench_model.py', []),
     ('mobility', 'bench_mobility.py', []),
+    ('vehicle', 'bench_vehicle.py', []),
     ('estimator', 'bench_estimator.py', []),
     ('quality', 'bench_quality.py', []),
     ('ros_loop', 'bench_ros_loop.py', []),
@@ -88,6 +90,13 @@ def mobility_rows(data):
     return [{'figure': r['figure'], 'value': r['value'], 'unit': r['unit'],
              'target': r.get('target'), 'met': r.get('met'),
              'detail': f'p99 {r["p99_ms"]:.3f} ms'} for r in data['rows']]
+
+
+def vehicle_rows(data):
+    return [{'figure': r['figure'], 'value': r['value'], 'unit': r['unit'],
+             'target': r.get('target'), 'met': r.get('met'),
+             'detail': f'p99 {r["p99_ms"]:.3f} ms; CPU {r["cpu_ms"]:.3f} ms; whole vehicle '
+                       f'{r["vehicle_ms"]:.3f} ms'} for r in data['rows']]
 
 
 def estimator_rows(data):
@@ -201,7 +210,8 @@ def startup_rows(data):
             for r in data['rows']]
 
 
-SECTIONS = {'model': model_rows, 'mobility': mobility_rows, 'estimator': estimator_rows,
+SECTIONS = {'model': model_rows, 'mobility': mobility_rows, 'vehicle': vehicle_rows,
+            'estimator': estimator_rows,
             'quality': quality_rows, 'ros_loop': ros_rows, 'startup': startup_rows}
 
 

@@ -6,6 +6,7 @@
     tyre-soil figures --out DIR              the paper's figures reproduced (PNG + CSV)
     tyre-soil tune ...                       PID gains by constrained optimisation
     tyre-soil demo --out DIR                 the main job (doc/figures.md)
+    tyre-soil vehicle --vehicle F --route F  a vehicle on its route (doc/vehicle.md)
 
 A bad argument gives a one-line error on stderr and exit status 2, never a traceback.
 """
@@ -23,7 +24,7 @@ from .core.plant import ACTUATIONS, PLANTS, Plant, PlantConfig
 from .core.profiles import get_profile, load_library, REFERENCE_SOIL
 from .core.simulation import LoadScenario, SCENARIOS, simulate
 from .core.soil import IdentificationOptions, SUBSOIL_DAMPINGS
-from .tools import optimise_cli, tune_cli
+from .tools import optimise_cli, tune_cli, vehicle_cli
 
 DEFAULT_SOIL = REFERENCE_SOIL
 
@@ -188,6 +189,7 @@ def build_parser():
 
     tune_cli.add_parser(sub)
     optimise_cli.add_parser(sub)
+    vehicle_cli.add_parser(sub)
     return parser
 
 
