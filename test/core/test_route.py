@@ -52,6 +52,18 @@ def test_the_demo_route():
     assert r.speed_at(r.duration_s) == 0.0
 
 
+def test_speed_schedule_is_linear_in_time_between_points():
+    r = load_route(ROUTE)
+    schedule = r.speed_schedule()
+    assert len(schedule) == len(r.speed_points) and schedule[0] == (0.0, 0.0)
+    assert schedule[-1][0] == pytest.approx(r.duration_s)
+    for (t0, v0), (t1, v1) in zip(schedule, schedule[1:]):
+        for f in (0.25, 0.5, 0.75):
+            t = t0 + f * (t1 - t0)
+            assert r.speed_at(t) == pytest.approx(v0 + f * (v1 - v0), abs=1e-9)
+    assert r.speed_profile_entries()[1] == f'{schedule[1][0]:.6f}:{schedule[1][1]:.6f}'
+
+
 def test_the_drive_is_consistent():
     r = load_route(ROUTE)
     ts = np.linspace(0.0, r.duration_s, 997)

@@ -184,6 +184,16 @@ class Route:
         # Stable root of s = v0 tau + a tau^2 / 2.
         return self._t0[i] + 2.0 * ds / (v0 + math.sqrt(max(v0 * v0 + 2.0 * a * ds, 0.0)))
 
+    def speed_schedule(self):
+        """(time s, speed m/s) at every speed point: between them the speed is linear in
+        time (uniform acceleration), so a simulator that interpolates speed linearly in
+        time between these points drives exactly this route."""
+        return tuple((self.time_at(p.distance_m), p.speed_mps) for p in self.speed_points)
+
+    def speed_profile_entries(self):
+        """:meth:`speed_schedule` as ``"TIME_S:SPEED_MPS"`` strings."""
+        return tuple(f'{t:.6f}:{v:.6f}' for t, v in self.speed_schedule())
+
     def soil_under(self, offset_m, t_s):
         """The soil under a wheel ``offset_m`` behind the first axle at time t."""
         return self.soil_at(self.distance_at(t_s) - offset_m)
