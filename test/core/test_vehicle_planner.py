@@ -263,3 +263,24 @@ def test_6x6_drive_runs_per_wheel():
     assert set(r.pressure_kpa) == set(V6.wheels)
     for w in V6.wheels:
         assert np.all(r.setpoint_kpa[w] >= r.p_min_kpa[w] - 1e-6)
+
+
+def test_advisory_driver_keeps_to_the_advisory():
+    route = load_route(repo_path('config', 'routes', 'demo_route.yaml'))
+    cfg = DriveConfig(dt_s=0.2, decision_period_s=0.2, driver='advisory')
+    passive = drive(V4, route, LIBRARY, 'passive', config=cfg)
+    # Nothing holds the passive vehicle back: it drives the script (to within the
+    # tracking of one step).
+    assert passive.time_s[-1] == pytest.approx(route.duration_s, abs=1.0)
+    assert passive.distance_m[-1] == pytest.approx(route.length_m, abs=1e-3)
+    adaptive = drive(V4, route, LIBRARY, 'adaptive', config=cfg)
+    scripted = drive(V4, route, LIBRARY, 'adaptive',
+                     config=replace(cfg, driver='scripted'))
+    # Never faster than the advisory it saw one step before (at most one step of braking
+    # at 2 m/s^2 above it), and the deflated tyres cost travel time instead of p_min.
+    over = adaptive.speed_mps[1:] * 3.6 - adaptive.max_safe_speed_kmh[:-1]
+    assert np.all(over <= 2.0 * 0.2 * 3.6 + 1e-6)
+    assert adaptive.time_s[-1] > route.duration_s + 5.0
+    assert adaptive.below_p_min_s() < 0.5 * scripted.below_p_min_s()
+    with pytest.raises(ParameterError, match='driver'):
+        DriveConfig(driver='robot')

@@ -28,7 +28,7 @@ ROS-free. The model (doc/vehicle.md, "Compressor"; every number sourced or [assu
   (125 psi; US CDL manuals: cut-in about 100 psi, cut-out about 125 psi). The reserve feeds
   the brakes (and any other consumer, ``air_use_m3_per_s`` of :meth:`Compressor.step`),
   not the tyres [assumption]. dp_r/dt = p_atm (Q_in - Q_out) / V_r. Default V_r = 120 L
-  [assumption]; with 260 L/min it charges 85 -> 100 psi in 34 s (the CDL manuals' test
+  [assumption]; with 260 L/min it charges 85 -> 100 psi in 28 s (the CDL manuals' test
   asks for at most 45 s).
 * **Deflation** does not use the compressor: each tyre vents through its wheel valve at up
   to 2 kPa/s [assumption: no published figure; faster than inflation, as the public CTIS

@@ -194,6 +194,24 @@ class Route:
         """:meth:`speed_schedule` as ``"TIME_S:SPEED_MPS"`` strings."""
         return tuple(f'{t:.6f}:{v:.6f}' for t, v in self.speed_schedule())
 
+    def _at_distance(self, distance_m):
+        d = check(f'Route {self.name!r}', 'distance_m', distance_m)
+        return min(max(bisect_right(self._s0, d) - 1, 0), len(self._s0) - 1), d
+
+    def speed_at_distance(self, distance_m):
+        """The speed profile's speed at a distance, m/s (the first point's before 0, the
+        last one's after the end)."""
+        i, d = self._at_distance(distance_m)
+        if d >= self.length_m:
+            return self.speed_points[-1].speed_mps
+        ds = max(d - self._s0[i], 0.0)
+        return math.sqrt(max(self._v0[i] ** 2 + 2.0 * self._a[i] * ds, 0.0))
+
+    def acceleration_at_distance(self, distance_m):
+        """The speed profile's acceleration at a distance, m/s^2 (0 after the end)."""
+        i, d = self._at_distance(distance_m)
+        return 0.0 if d >= self.length_m else self._a[i]
+
     def soil_under(self, offset_m, t_s):
         """The soil under a wheel ``offset_m`` behind the first axle at time t."""
         return self.soil_at(self.distance_at(t_s) - offset_m)

@@ -52,18 +52,23 @@ class DriveConfig:
     """``dt_s``: step; ``decision_period_s``: the planner's period (as the planner node's
     0.1 s; one below dt decides at every step); ``window_m``: the stretch after each soil
     change the preview gain is measured over; ``ctis``: the valve lag and range of every
-    tyre."""
+    tyre; ``driver``: ``scripted`` (the route's speed profile in time, whatever the
+    pressures) or ``advisory`` (:class:`AdvisoryDriver`: never above the speed advisory)."""
 
     dt_s: float = 0.1
     decision_period_s: float = 0.1
     window_m: float = 50.0
     ctis: Ctis = Ctis()
+    driver: str = 'scripted'
 
     def __post_init__(self):
         check('DriveConfig', 'dt_s', self.dt_s, 0.0, 10.0, low_open=True)
         check('DriveConfig', 'decision_period_s', self.decision_period_s, 0.0, 600.0,
               low_open=True)
         check('DriveConfig', 'window_m', self.window_m, 0.0, 1e5, low_open=True)
+        if self.driver not in DRIVERS:
+            raise ParameterError(f'DriveConfig.driver = {self.driver!r}; expected one of '
+                                 + ', '.join(DRIVERS))
 
 
 @dataclass
@@ -110,6 +115,72 @@ def passive_pressures(vehicle, model=None):
     return {w: ctis.clamp(rating.pressure_kpa(f)) for w, f in vehicle.wheel_loads().items()}
 
 
+class ScriptedDriver:
+    """The route's scripted drive: (t, s, v, a) at the route's samples."""
+
+    def __init__(self, route, dt_s):
+        self.samples = route.sample(dt_s)
+        self.k = 0
+
+    def state(self, cap_mps):
+        """The state at this step (``cap_mps`` is ignored: the script is fixed), None at
+        the end."""
+        times, distances, speeds, accels = self.samples
+        if self.k >= times.size:
+            return None
+        k = self.k
+        self.k += 1
+        return times[k], distances[k], speeds[k], accels[k]
+
+
+class AdvisoryDriver:
+    """A driver who follows the route's speed profile by distance but never faster than
+    the speed advisory [assumption: brakes at up to ``braking_mps2`` = 2 m/s^2; speeds up
+    at up to the larger of ``catch_up_mps2`` = 1 m/s^2 and the route's own largest
+    acceleration]. Each step aims at the profile's speed a step ahead (or the advisory, if
+    lower) with a uniform acceleration (s and v exact within the step)."""
+
+    def __init__(self, route, dt_s, braking_mps2=2.0, catch_up_mps2=1.0, max_time_s=None):
+        self.route, self.dt = route, dt_s
+        self.braking = braking_mps2
+        self.speed_up = max([catch_up_mps2] + [route.acceleration_at_distance(p.distance_m)
+                                               for p in route.speed_points])
+        self.max_time = 10.0 * route.duration_s + 600.0 if max_time_s is None else max_time_s
+        self.t = self.s = self.v = 0.0
+        self.done = False
+
+    def state(self, cap_mps):
+        """This step's (t, s, v, a), the acceleration chosen against ``cap_mps`` (the
+        advisory at the current pressures), None once the route's end is reached."""
+        if self.done:
+            return None
+        route, dt, v, s = self.route, self.dt, self.v, self.s
+        if s >= route.length_m - 1e-6 or self.t > self.max_time:
+            self.done = True
+            return self.t, min(s, route.length_m), v, 0.0
+        if v <= 0.0 and route.speed_at_distance(s) <= 0.0:
+            a = route.acceleration_at_distance(s)          # starting from rest
+        else:
+            target = min(route.speed_at_distance(s + v * dt), cap_mps)
+            if route.speed_at_distance(s + v * dt) <= 0.0:  # the stop at the end
+                target = min(route.speed_at_distance(s + 0.5 * v * dt), cap_mps)
+            a = (target - v) / dt
+        a = min(max(a, -self.braking), self.speed_up)
+        if v + a * dt < 0.0:
+            a = -v / dt
+        if a <= 0.0 and v + a * dt <= 1e-9 and s < route.length_m - 1e-6:
+            # Never stop short of the end: creep at the profile's start-up acceleration.
+            a = max(a, route.acceleration_at_distance(s), 0.0) or 0.1
+        out = (self.t, s, v, a)
+        self.s = s + v * dt + 0.5 * a * dt * dt
+        self.v = max(v + a * dt, 0.0)
+        self.t += dt
+        return out
+
+
+DRIVERS = ('scripted', 'advisory')
+
+
 def drive(vehicle, route, library, mode='preview', model=None, config=None,
           planner_config=None):
     """Drive ``route`` with ``vehicle`` in ``mode`` (MODES); returns a :class:`DriveResult`.
@@ -125,29 +196,51 @@ def drive(vehicle, route, library, mode='preview', model=None, config=None,
     soil_map = SoilMap() if mode == 'preview' else None
     table = model.limits.speed_table
     wheels = vehicle.wheels
-    front = [w for w in wheels if vehicle.offset_m(w) == 0.0]
-    times, distances, speeds, accels = route.sample(config.dt_s)
-    n = times.size
+    front = wheels[0]
+    driver = (ScriptedDriver(route, config.dt_s) if config.driver == 'scripted'
+              else AdvisoryDriver(route, config.dt_s))
     pressure = passive_pressures(vehicle, model)
     setpoint = dict(pressure)
-    logs = {key: {w: np.empty(n) for w in wheels}
-            for key in ('pressure', 'setpoint', 'p_min', 'resistance', 'sinkage', 'load')}
+    keys = ('pressure', 'setpoint', 'p_min', 'resistance', 'sinkage', 'load')
+    logs = {key: {w: [] for w in wheels} for key in keys}
     soil_log = {w: [] for w in wheels}
-    reserve = np.empty(n)
-    advisory = np.empty(n)
+    track = {key: [] for key in ('t', 's', 'v', 'a', 'reserve', 'advisory')}
     decision_s = []
     next_decision = 0.0
     loads_cache = {}
     brake = vehicle.compressor.brake_air_lps / 1000.0
-    for k in range(n):
-        t, s, v, a = times[k], distances[k], speeds[k], accels[k]
+    static = vehicle.wheel_loads()
+
+    def advise():
+        # The driver's advisory at the static loads: the CTIS settings are chosen for the
+        # vehicle's load; the load transfer lasts seconds [assumption]. The p_min log below
+        # is at the instantaneous loads.
+        return min(table.max_safe_speed_kmh(pressure[w], static[w])[0] for w in wheels)
+    advisory = advise()
+    previous = None
+    while True:
+        state = driver.state(advisory / KMH)
+        if state is None:
+            break
+        t, s, v, a = state
+        if previous is not None:                    # the CTIS over the last step
+            dt = t - previous[0]
+            use = brake if previous[1] < 0.0 else 0.0
+            if mode == 'passive':
+                compressor.step(dt, {}, use)
+            else:
+                demands = {w: demand_kpa_per_s(pressure[w], setpoint[w], dt, config.ctis)
+                           for w in wheels}
+                granted = compressor.step(dt, demands, use).rates_kpa_per_s
+                pressure = {w: step_pressure(pressure[w], setpoint[w], dt, config.ctis,
+                                             granted[w]) for w in wheels}
+        previous = (t, a)
         loads = loads_cache.get(a)
         if loads is None:
             loads = loads_cache[a] = vehicle.wheel_loads(a)
         soils = {w: library[route.soil_at(s - vehicle.offset_m(w))] for w in wheels}
         if soil_map is not None:
-            for w in front[:1]:
-                soil_map.record(s, soils[w])
+            soil_map.record(s, soils[front])
             soil_map.forget_before(s - vehicle.wheelbase_m)
         if mode != 'passive' and t >= next_decision - 1e-9:
             decision = planner.decide(v, pressure, soils, loads, s, soil_map,
@@ -162,28 +255,23 @@ def drive(vehicle, route, library, mode='preview', model=None, config=None,
             c = curves.get(key)
             if c is None:
                 c = curves[key] = model.curve(soils[w], loads[w], [pressure[w]])
-            logs['pressure'][w][k] = pressure[w]
-            logs['setpoint'][w][k] = setpoint[w]
-            logs['p_min'][w][k] = table.min_pressure_kpa(v_kmh, loads[w])
-            logs['resistance'][w][k] = c['total_resistance_N'][0]
-            logs['sinkage'][w][k] = c['sinkage_m'][0]
-            logs['load'][w][k] = loads[w]
+            logs['pressure'][w].append(pressure[w])
+            logs['setpoint'][w].append(setpoint[w])
+            logs['p_min'][w].append(table.min_pressure_kpa(v_kmh, loads[w]))
+            logs['resistance'][w].append(float(c['total_resistance_N'][0]))
+            logs['sinkage'][w].append(float(c['sinkage_m'][0]))
+            logs['load'][w].append(loads[w])
             soil_log[w].append(soils[w].name)
-        reserve[k] = compressor.reserve_kpa
-        advisory[k] = min(table.max_safe_speed_kmh(pressure[w], loads[w])[0] for w in wheels)
-        if k + 1 < n and mode != 'passive':
-            dt = times[k + 1] - t
-            demands = {w: demand_kpa_per_s(pressure[w], setpoint[w], dt, config.ctis)
-                       for w in wheels}
-            granted = compressor.step(dt, demands, brake if a < 0.0 else 0.0).rates_kpa_per_s
-            pressure = {w: step_pressure(pressure[w], setpoint[w], dt, config.ctis,
-                                         granted[w]) for w in wheels}
-        elif k + 1 < n:
-            compressor.step(times[k + 1] - t, {}, brake if a < 0.0 else 0.0)
-    return DriveResult(mode, times, distances, speeds, accels, reserve, advisory,
-                       logs['pressure'], logs['setpoint'], logs['p_min'], logs['resistance'],
-                       logs['sinkage'], logs['load'],
-                       {w: np.array(v) for w, v in soil_log.items()}, np.array(decision_s))
+        advisory = advise()
+        for key, value in zip(('t', 's', 'v', 'a', 'reserve', 'advisory'),
+                              (t, s, v, a, compressor.reserve_kpa, advisory)):
+            track[key].append(value)
+    arrays = {key: {w: np.array(x) for w, x in per.items()} for key, per in logs.items()}
+    columns = ('t', 's', 'v', 'a', 'reserve', 'advisory')
+    return DriveResult(mode, *(np.array(track[k]) for k in columns),
+                       arrays['pressure'], arrays['setpoint'], arrays['p_min'],
+                       arrays['resistance'], arrays['sinkage'], arrays['load'],
+                       {w: np.array(x) for w, x in soil_log.items()}, np.array(decision_s))
 
 
 def _window_mask(result, route, offset, window_m):
@@ -210,7 +298,7 @@ def compare(vehicle, route, library, model=None, config=None, planner_config=Non
     last = vehicle.axles[-1]
     rear = list(last.wheels)
     out = {'vehicle': vehicle.name, 'route': route.name, 'length_m': route.length_m,
-           'duration_s': route.duration_s, 'dt_s': config.dt_s,
+           'duration_s': route.duration_s, 'driver': config.driver, 'dt_s': config.dt_s,
            'decision_period_s': config.decision_period_s, 'modes': {}}
     for mode, r in runs.items():
         mask = _window_mask(r, route, last.position_m, config.window_m)
@@ -228,6 +316,7 @@ def compare(vehicle, route, library, model=None, config=None, planner_config=Non
             'final_reserve_kpa': float(r.reserve_kpa[-1]),
             'min_reserve_kpa': float(np.min(r.reserve_kpa)),
             'time_below_p_min_s': r.below_p_min_s(),
+            'travel_time_s': float(r.time_s[-1]),
             'decision_ms_median': float(1e3 * np.median(r.decision_s)) if r.decision_s.size
             else None,
             'decisions': int(r.decision_s.size),

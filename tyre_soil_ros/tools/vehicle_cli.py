@@ -1,15 +1,17 @@
 """``tyre-soil vehicle``: a vehicle on its route, passive vs adaptive vs adaptive + preview.
 
     tyre-soil vehicle [--vehicle FILE] [--route FILE] [--payload N] [--profiles FILE]
-                      [--dt S] [--json] [--csv FILE]
+                      [--dt S] [--driver scripted|advisory] [--json] [--csv FILE]
 
 Drives the route offline (``core/vehicle_sim.py``: quasi-static wheels, the CTIS lag, the
 shared compressor, the true soils as the estimates) three times and prints the energy per
 km of each mode, the saving of adaptive against passive, the preview gain on the last axle,
-the time any wheel was below its p_min at the measured speed, the air reserve and the
-planner's decision time. Defaults: the shipped ``config/vehicles/feda_4x4.yaml`` and
-``config/routes/demo_route.yaml``. ``--csv`` writes every step of every mode. Registered
-by :func:`add_parser` from ``tyre_soil_ros.cli``.
+the time any wheel was below its p_min at the measured speed, the travel time, the air
+reserve and the planner's decision time. ``--driver advisory`` drives no faster than the
+speed advisory (``core.vehicle_sim.AdvisoryDriver``) instead of the scripted profile.
+Defaults: the shipped ``config/vehicles/feda_4x4.yaml`` and ``config/routes/demo_route.yaml``.
+``--csv`` writes every step of every mode. Registered by :func:`add_parser` from
+``tyre_soil_ros.cli``.
 """
 
 import csv
@@ -21,7 +23,7 @@ from ..core.errors import ParameterError
 from ..core.profiles import load_library
 from ..core.route import load_route
 from ..core.vehicle import load_vehicle
-from ..core.vehicle_sim import compare, DriveConfig, MODES
+from ..core.vehicle_sim import compare, DriveConfig, DRIVERS, MODES
 from .tune_cli import _number
 
 
@@ -39,6 +41,9 @@ def add_parser(subparsers):
                    help='extra soil-profile YAML file (may be repeated)')
     p.add_argument('--dt', type=_number(positive=True), default=0.1, metavar='S',
                    help='time step and decision period, s (default 0.1)')
+    p.add_argument('--driver', choices=DRIVERS, default='scripted',
+                   help="scripted: the route's speed profile whatever the pressures (the "
+                        'default); advisory: never faster than the speed advisory')
     p.add_argument('--json', action='store_true', help='print one JSON document')
     p.add_argument('--csv', default=None, metavar='FILE',
                    help='write every step of every mode to a CSV file')
@@ -51,7 +56,7 @@ def report(args):
     library = load_library(args.profiles)
     vehicle = load_vehicle(args.vehicle, payload_n=args.payload)
     route = load_route(args.route, library)
-    config = DriveConfig(dt_s=args.dt, decision_period_s=args.dt)
+    config = DriveConfig(dt_s=args.dt, decision_period_s=args.dt, driver=args.driver)
     out, runs = compare(vehicle, route, library, config=config)
     out['vehicle_description'] = vehicle.as_dict()
     out['route_description'] = route.as_dict()
@@ -92,10 +97,11 @@ def _print_text(out, vehicle, route, stream):
       f'{vehicle.payload_n / 1e3:.1f} kN), wheelbase {vehicle.wheelbase_m:.3f} m\n')
     w(f'route {route.name}: {route.length_m:.0f} m in {route.duration_s:.1f} s; '
       + ' -> '.join(route.soils) + '\n')
-    w('estimates: the true soil under each wheel; wheels quasi-static (core/vehicle_sim.py)\n')
+    w(f'driver: {out["driver"]}; estimates: the true soil under each wheel; wheels '
+      'quasi-static (core/vehicle_sim.py)\n')
     axles = [a.name for a in vehicle.axles]
     heads = (['mode', 'kJ/km'] + [f'{a} kJ/km' for a in axles]
-             + ['rear R after chg N', 'rear z after chg mm', 'below p_min s',
+             + ['rear R after chg N', 'rear z after chg mm', 'below p_min s', 'travel s',
                 'min reserve kPa', 'decision ms'])
     w('  '.join(f'{h:>19s}' if i else f'{h:<9s}' for i, h in enumerate(heads)) + '\n')
     for mode, m in out['modes'].items():
@@ -104,7 +110,8 @@ def _print_text(out, vehicle, route, stream):
         ms = m['decision_ms_median']
         cells += [f'{m["rear_axle_mean_resistance_after_changes_n"]:19.1f}',
                   f'{m["rear_axle_mean_sinkage_after_changes_mm"]:19.2f}',
-                  f'{m["time_below_p_min_s"]:19.1f}', f'{m["min_reserve_kpa"]:19.1f}',
+                  f'{m["time_below_p_min_s"]:19.1f}', f'{m["travel_time_s"]:19.1f}',
+                  f'{m["min_reserve_kpa"]:19.1f}',
                   f'{"-" if ms is None else f"{ms:.3f}":>19s}']
         w('  '.join(cells) + '\n')
     g = out['preview_gain']
