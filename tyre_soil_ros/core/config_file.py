@@ -9,10 +9,12 @@ caller that reports a bad soil library reports a bad vehicle or route file the s
 """
 
 import math
+import os
 
 import yaml
 
 from .errors import ProfileError
+from .profiles import share_directories
 
 # libyaml's safe loader when PyYAML has it, as core/profiles.py.
 _SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
@@ -20,6 +22,18 @@ _SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 class ConfigFileError(ProfileError):
     """A vehicle or route file, or one of its entries, is invalid (names file and key)."""
+
+
+def shipped_file(folder, name, what):
+    """Path of a shipped ``config/<folder>/<name>.yaml`` (``core.profiles.
+    share_directories``, best first); ConfigFileError listing where it looked."""
+    candidates = [os.path.join(d, 'config', folder, f'{name}.yaml')
+                  for d in share_directories()]
+    for path in candidates:
+        if os.path.isfile(path):
+            return os.path.normpath(path)
+    raise ConfigFileError(f'{what} {name}.yaml not found (looked in: '
+                          + ', '.join(os.path.normpath(c) for c in candidates) + ')')
 
 
 def read_document(path, what):

@@ -28,10 +28,10 @@ import os
 
 import numpy as np
 
-from .config_file import ConfigFileError, read_document, Section
+from .config_file import ConfigFileError, read_document, Section, shipped_file
 from .errors import ParameterError
 from .params import check
-from .profiles import load_library, share_directories
+from .profiles import load_library
 
 KMH = 3.6
 #: The shipped demo route (config/routes/).
@@ -251,13 +251,7 @@ class Route:
 # -- files ------------------------------------------------------------------------------
 def route_file(name=DEFAULT_ROUTE):
     """Path of a shipped route file (``config/routes/<name>.yaml``)."""
-    candidates = [os.path.join(d, 'config', 'routes', f'{name}.yaml')
-                  for d in share_directories()]
-    for path in candidates:
-        if os.path.isfile(path):
-            return os.path.normpath(path)
-    raise ConfigFileError(f'route file {name}.yaml not found (looked in: '
-                          + ', '.join(os.path.normpath(c) for c in candidates) + ')')
+    return shipped_file('routes', name, 'route file')
 
 
 def parse_route(document, path='<memory>', library=None):

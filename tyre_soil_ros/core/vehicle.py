@@ -33,14 +33,12 @@ as military CTIS presets are front/rear) or ``per_wheel``: :meth:`Vehicle.pressu
 """
 
 from dataclasses import dataclass, field, replace
-import os
 import re
 
 from .compressor import CompressorConfig, FEDA_AIR_VOLUME_M3
-from .config_file import ConfigFileError, read_document, Section
+from .config_file import ConfigFileError, read_document, Section, shipped_file
 from .errors import ParameterError
 from .params import check, GRAVITY, Tyre, TYRES
-from .profiles import share_directories
 
 #: CTIS layouts.
 CTIS_LAYOUTS = ('per_axle', 'per_wheel')
@@ -289,18 +287,7 @@ class Vehicle:
 # -- files ------------------------------------------------------------------------------
 def vehicle_file(name=DEFAULT_VEHICLE):
     """Path of a shipped vehicle file (``config/vehicles/<name>.yaml``)."""
-    candidates = [os.path.join(d, 'config', 'vehicles', f'{name}.yaml')
-                  for d in share_directories()]
-    for path in candidates:
-        if os.path.isfile(path):
-            return os.path.normpath(path)
-    raise ConfigFileError(f'vehicle file {name}.yaml not found (looked in: '
-                          + ', '.join(os.path.normpath(c) for c in candidates) + ')')
-
-
-def _wrap(section, key, exc):
-    """A ParameterError of a dataclass as a ConfigFileError of ``key``."""
-    return section.error(key, str(exc))
+    return shipped_file('vehicles', name, 'vehicle file')
 
 
 def _axle(top, index):
