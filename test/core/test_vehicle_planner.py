@@ -204,6 +204,17 @@ def test_budget_skips_a_rise_it_cannot_finish_before_softer_soil():
     assert far.setpoint_kpa > 600.0 and far.binding != 'compressor_budget'
 
 
+def test_decision_as_dict_is_json_ready():
+    import json
+    planner = VehiclePlanner(V4)
+    d = planner.decide(5.0, {w: 250.0 for w in V4.wheels}, {w: None for w in V4.wheels})
+    text = json.dumps(d.as_dict(), allow_nan=False)
+    back = json.loads(text)
+    assert back['groups']['rear']['wheels'] == ['rl', 'rr']
+    assert back['groups']['rear']['resistance_setpoint_n'] is None
+    assert back['setpoints_kpa'] == d.setpoints_kpa
+
+
 def test_brake_priority_is_flagged():
     planner = VehiclePlanner(V4)
     road = LIBRARY['heavy_clay_wes_25']

@@ -194,6 +194,12 @@ class GroupDecision:
     safety_inflation: bool = False
     brake_priority: bool = False
 
+    def as_dict(self):
+        """Plain dict (JSON-ready; NaN as None), e.g. for /diagnostics."""
+        return {k: (None if isinstance(v, float) and math.isnan(v) else
+                    list(v) if isinstance(v, tuple) else v)
+                for k, v in self.__dict__.items()}
+
 
 @dataclass(frozen=True)
 class VehicleDecision:
@@ -211,6 +217,14 @@ class VehicleDecision:
     decision_speed_kmh: float
     decision_s: float = 0.0
     notes: tuple = field(default_factory=tuple)
+
+    def as_dict(self):
+        """Plain dict (JSON-ready; NaN as None), every channel's with it."""
+        out = {k: (None if isinstance(v, float) and math.isnan(v) else v)
+               for k, v in self.__dict__.items() if k != 'groups'}
+        out['notes'] = list(self.notes)
+        out['groups'] = {g: d.as_dict() for g, d in self.groups.items()}
+        return out
 
 
 class VehiclePlanner:
