@@ -42,10 +42,11 @@ simulator:
     roughness_rms_n: 500.0                  # N
     roughness_components: 8
     roughness_seed: 0
-    speed_scenario: 'constant'              # constant | step
+    speed_scenario: 'constant'              # constant | step | profile
     speed_mps: 0.0                          # m/s
     speed_initial_mps: 0.0                  # m/s
     speed_start_time_s: 0.0                 # s
+    # speed_profile: []                     # list of strings, unset by default
     patch_time_constant_s: 0.05             # s
     noise_seed: 0                           # read-only
     wheel_noise_m: 0.0005                   # m

@@ -15,7 +15,7 @@ from .errors import ParameterError
 from .params import check
 
 SCENARIOS = ('constant', 'step', 'ramp', 'rough')
-SPEED_SCENARIOS = ('constant', 'step')
+SPEED_SCENARIOS = ('constant', 'step', 'profile')
 
 
 def _check_kind(owner, kind, choices):
@@ -41,24 +41,42 @@ class SpeedScenario:
 
     * ``constant``: v = speed_mps for all t.
     * ``step``: initial_speed_mps before start_time_s, speed_mps after.
+    * ``profile``: a drive: ``points`` ((time s, speed m/s), ...) with strictly increasing
+      times, linear between them (acceleration and braking), the first speed before the
+      first point and the last after the last one.
     """
 
     kind: str = 'constant'
     speed_mps: float = 0.0
     initial_speed_mps: float = 0.0
     start_time_s: float = 0.0
+    points: tuple = ()
 
     def __post_init__(self):
         _check_kind('SpeedScenario', self.kind, SPEED_SCENARIOS)
         for name in ('speed_mps', 'initial_speed_mps'):
             check('SpeedScenario', name, getattr(self, name), 0.0, 1e3)
         check('SpeedScenario', 'start_time_s', self.start_time_s, 0.0, 1e7)
+        points = tuple((float(t), float(v)) for t, v in self.points)
+        for i, (t, v) in enumerate(points):
+            check('SpeedScenario', f'points[{i}] time_s', t, 0.0, 1e7)
+            check('SpeedScenario', f'points[{i}] speed_mps', v, 0.0, 1e3)
+            if i and t <= points[i - 1][0]:
+                raise ParameterError(f'SpeedScenario.points[{i}]: time {t:g} s must be after '
+                                     f'the previous point\'s {points[i - 1][0]:g} s')
+        if self.kind == 'profile' and not points:
+            raise ParameterError("SpeedScenario.points is empty; kind 'profile' needs at "
+                                 'least one (time_s, speed_mps) point')
+        object.__setattr__(self, 'points', points)
 
     def __call__(self, t):
         """v(t) in m/s (t in s; scalar or array)."""
+        t = np.asarray(t, dtype=float)
+        if self.kind == 'profile':
+            times, speeds = zip(*self.points)
+            return _scalar_or_array(np.interp(t, times, speeds))
         return _scalar_or_array(_constant_or_step(
-            self.kind, np.asarray(t, dtype=float), self.speed_mps, self.initial_speed_mps,
-            self.start_time_s))
+            self.kind, t, self.speed_mps, self.initial_speed_mps, self.start_time_s))
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,6 @@
 """Parameter schema of the simulator node and the plant, load and library it builds from them."""
 
+import array
 import os
 
 from ..core.errors import ParameterError, ProfileError
@@ -78,14 +79,17 @@ SCHEMA = [
     Param('roughness_components', 8, 'Number of roughness sinusoids (0.5-20 Hz)', '', 1, 256),
     Param('roughness_seed', 0, 'Seed of the roughness phases', '', 0, 2**31 - 1),
     # -- vehicle speed --------------------------------------------------------------------
-    Param('speed_scenario', 'constant', "Vehicle speed v(t): constant (speed_mps) or step "
-          "(speed_initial_mps before speed_start_time_s, speed_mps after); published on "
-          "sensors/speed; the pressure plant's patch lag is l / v, capped at "
-          'patch_time_constant_s', choices=SPEED_SCENARIOS),
+    Param('speed_scenario', 'constant', "Vehicle speed v(t): constant (speed_mps), step "
+          "(speed_initial_mps before speed_start_time_s, speed_mps after) or profile "
+          "(speed_profile); published on sensors/speed; the pressure plant's patch lag is "
+          'l / v, capped at patch_time_constant_s', choices=SPEED_SCENARIOS),
     Param('speed_mps', 0.0, 'Vehicle speed (after the step); 0 is a stationary wheel',
           'm/s', 0.0, 100.0),
     Param('speed_initial_mps', 0.0, 'Vehicle speed before the step', 'm/s', 0.0, 100.0),
     Param('speed_start_time_s', 0.0, 'Simulated time of the speed step', 's', 0.0, 1e6),
+    Param('speed_profile', STRING_ARRAY, 'Drive of the profile scenario: "TIME_S:SPEED_MPS" '
+          'points in simulated time, strictly increasing times, linear between them, the '
+          'first and last speed held before and after'),
     Param('patch_time_constant_s', PlantConfig.patch_time_constant_s, "Patch lag of a "
           "stationary or slow wheel (pressure plant): the lag is min(l / v, this)", 's',
           1e-3, 100.0),
@@ -128,7 +132,8 @@ PLANT_KEYS = ('soil_profile', 'soil_profile_file', 'nominal_pressure_kpa', 'nomi
               'soil_stiffness_kind', 'ctis_min_kpa', 'ctis_max_kpa', 'ctis_time_constant_s',
               'ctis_max_rate_kpa_per_s', 'patch_time_constant_s')
 #: Parameters whose runtime change rebuilds the speed scenario.
-SPEED_KEYS = ('speed_scenario', 'speed_mps', 'speed_initial_mps', 'speed_start_time_s')
+SPEED_KEYS = ('speed_scenario', 'speed_mps', 'speed_initial_mps', 'speed_start_time_s',
+              'speed_profile')
 #: Parameters whose runtime change rebuilds the load scenario.
 LOAD_KEYS = ('load_scenario', 'load_n', 'load_initial_n', 'load_start_time_s',
              'load_ramp_time_s', 'roughness_rms_n', 'roughness_components', 'roughness_seed')
@@ -183,11 +188,31 @@ def build_plant_config(values, library):
     return config
 
 
+def parse_speed_point(index, entry):
+    """``"TIME_S:SPEED_MPS"`` -> (time s, speed m/s); errors name the entry."""
+    where = f'speed_profile[{index}] = {entry!r}'
+    if not isinstance(entry, str) or entry.count(':') != 1:
+        raise ParameterError(f'{where}: expected "TIME_S:SPEED_MPS", e.g. "20.0:2.78"')
+    try:
+        return tuple(float(part) for part in entry.split(':'))
+    except ValueError:
+        raise ParameterError(f'{where}: expected two numbers "TIME_S:SPEED_MPS"') from None
+
+
 def build_speed(values):
     """SpeedScenario from parameter values."""
-    return SpeedScenario(kind=values['speed_scenario'], speed_mps=values['speed_mps'],
-                         initial_speed_mps=values['speed_initial_mps'],
-                         start_time_s=values['speed_start_time_s'])
+    entries = values.get('speed_profile')
+    if not isinstance(entries, (list, tuple, array.array)):
+        entries = ()                    # unset (declared by type alone)
+    points = tuple(parse_speed_point(i, e) for i, e in enumerate(entries))
+    try:
+        return SpeedScenario(kind=values['speed_scenario'], speed_mps=values['speed_mps'],
+                             initial_speed_mps=values['speed_initial_mps'],
+                             start_time_s=values['speed_start_time_s'], points=points)
+    except ParameterError as exc:
+        if 'points' not in str(exc):
+            raise
+        raise ParameterError(f'speed_profile {list(entries)!r}: {exc}') from None
 
 
 def build_load(values):
