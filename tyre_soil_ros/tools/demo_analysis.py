@@ -425,11 +425,24 @@ def readme_numbers(summary):
              f'is the motion resistance integrated over the distance (1 N = 1 kJ/km), "at the '
              f'end" the mean of a segment\'s last {TAIL_S:g} s; two runs agree within '
              f'{AGREE:.0%} of energy.']
+    groups = {winner: [f'{SEGMENTS[key][0]} ({c["verdicts"][key]["planner_change_pct"]:+.1f} %)'
+                       for key in SEGMENTS if c['verdicts'][key]['winner'] == winner]
+              for winner in ('planner', 'agree', 'paper')}
+    verdict_ = c['verdicts']['drive']
+    parts.append(
+        f'**The planner beats the paper law** on energy (by {AGREE:.0%} or more): '
+        f'{"; ".join(groups["planner"]) or "in no segment"}. **They agree**: '
+        f'{"; ".join(groups["agree"]) or "in no segment"}. **The paper law costs less**: '
+        f'{"; ".join(groups["paper"]) or "in no segment"}. Outside the limits (time below '
+        f'p_min(v) or beyond the deflection limit): paper law '
+        f'{verdict_["paper_outside_limits_s"]:.1f} s, planner '
+        f'{verdict_["planner_outside_limits_s"]:.1f} s.')
     parts += [_segment_sentence(key, c['segments'][key], c['verdicts'][key],
                                 c['true_optimum'][key]) for key in SEGMENTS]
     sand = c['segments']['sand_slow']['steady_sinkage_mm']
     outside = {run: drive['below_speed_minimum_s'][run] + drive['over_max_deflection_s'][run]
                for run in RUNS}
+    verdict_ = c['verdicts']['drive']
     parts.append(f'**Whole drive**: {drive["energy_kj_per_km"]["paper"]:.0f} / '
                  f'{drive["energy_kj_per_km"]["optimal"]:.0f} / '
                  f'{drive["energy_kj_per_km"]["passive"]:.0f} kJ/km (planner '
@@ -443,8 +456,9 @@ def readme_numbers(summary):
 def readme_block(summary):
     """The README's generated block: markers around :func:`readme_numbers`, one wrapped
     list item per paragraph."""
-    first, *items = readme_numbers(summary)
-    body = [textwrap.fill(first, width=95, break_on_hyphens=False), '']
+    first, verdicts, *items = readme_numbers(summary)
+    body = [textwrap.fill(first, width=95, break_on_hyphens=False), '',
+            textwrap.fill(verdicts, width=95, break_on_hyphens=False), '']
     body += [textwrap.fill(item, width=95, initial_indent='- ', subsequent_indent='  ',
                            break_on_hyphens=False) for item in items]
     return f'{README_BEGIN}\n' + '\n'.join(body) + f'\n{README_END}'
