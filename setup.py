@@ -31,6 +31,7 @@ setup(
             'controller = tyre_soil_ros.entry:controller',
             'planner = tyre_soil_ros.entry:planner',
             'bringup = tyre_soil_ros.bringup:main',
+            'vehicle_host = tyre_soil_ros.vehicle_host:main',
             'tyre-soil = tyre_soil_ros.cli:main',
         ],
     },
