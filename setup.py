@@ -32,6 +32,8 @@ setup(
             'planner = tyre_soil_ros.entry:planner',
             'bringup = tyre_soil_ros.bringup:main',
             'vehicle_host = tyre_soil_ros.vehicle_host:main',
+            'vehicle_simulator = tyre_soil_ros.vehicle_host:vehicle_simulator',
+            'vehicle_planner = tyre_soil_ros.vehicle_host:vehicle_planner',
             'tyre-soil = tyre_soil_ros.cli:main',
         ],
     },

@@ -139,3 +139,31 @@ PLANNER_CONSTRAINTS = ('none', 'ctis_min', 'tyre_model_min', 'speed_min_pressure
 #: TwistStamped: twist.linear.x = the advisory, the highest speed (m/s) the speed table allows
 #: at the tyre's measured pressure and load (0: inflate before moving); other fields 0.
 PLANNER_MAX_SAFE_SPEED = Topic('planner/max_safe_speed', TwistStamped, RELIABLE)
+
+# -- the vehicle (doc/vehicle_nodes.md): per-wheel topics are the ones above, in the wheel's
+# namespace /wheel_<id>; these are the vehicle's own (node namespace /, so /vehicle/...) ----
+#: TwistStamped: twist.linear.x = the vehicle's forward speed (m/s) on its route.
+VEHICLE_SPEED = Topic('vehicle/speed', TwistStamped, RELIABLE)
+#: Vector3Stamped: x = the first axle's distance along the route (m), y = the route time
+#: (s), z = the longitudinal acceleration (m/s^2, positive forward).
+VEHICLE_DISTANCE = Topic('vehicle/distance', Vector3Stamped, RELIABLE)
+#: FluidPressure: fluid_pressure = the air reserve's gauge pressure (Pa); variance = 1.0
+#: while brake priority holds the inflation (the reserve below its threshold), else 0.0.
+VEHICLE_RESERVE = Topic('vehicle/compressor/reserve', FluidPressure, RELIABLE)
+#: JointState, one name per wheel (the vehicle's order): position = tyre pressure (Pa),
+#: velocity = the CTIS rate the compressor granted (Pa/s, > 0 inflating), effort = the
+#: wheel load (N, with the load transfer).
+VEHICLE_WHEEL_STATES = Topic('vehicle/wheel_states', JointState, RELIABLE)
+#: TwistStamped: twist.linear.x = the vehicle's speed advisory (m/s): the lowest of its
+#: wheels' maximum safe speeds at their measured pressures.
+VEHICLE_SPEED_ADVISORY = Topic('vehicle/speed_advisory', TwistStamped, RELIABLE)
+#: JointState, one name per pressure group (an axle with per-axle CTIS, a wheel with
+#: per-wheel): position = the setpoint (Pa), velocity = the target (Pa), effort = the
+#: group's predicted motion resistance at the target (N).
+VEHICLE_SETPOINTS = Topic('vehicle/planner/setpoints', JointState, RELIABLE)
+
+
+def wheel_topic(namespace, topic):
+    """The :class:`Topic` ``topic`` of the wheel in ``namespace`` (``/wheel_fl``): its name
+    fully qualified, for a node that serves several wheels."""
+    return Topic(f'{namespace}/{topic.name}', topic.type, topic.qos)

@@ -207,6 +207,8 @@ def spin_nodes(nodes, kind, stop=()):
 def run(build, kind, ros_args, name='vehicle_host', stop=None):
     """init, ``build()`` -> nodes, spin them on one executor, destroy, shut down; exit status.
 
+    ``kind`` None: the first node's ``executor`` parameter (events without one).
+
     As :func:`tyre_soil_ros.node_main.run`: a configuration error while building (ValueError,
     the package's ParameterError/ProfileError) is logged FATAL and gives 1; SIGINT/SIGTERM 0.
     """
@@ -222,6 +224,10 @@ def run(build, kind, ros_args, name='vehicle_host', stop=None):
     try:
         if not stop:
             nodes = build()
+            if kind is None:
+                first = nodes[0]
+                kind = (first.get_parameter('executor').value
+                        if first.has_parameter('executor') else 'events')
             spin_nodes(nodes, kind, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -260,6 +266,27 @@ def main(argv=None):
         print(f'vehicle_host: error: {exc}', file=sys.stderr)
         return 2
     return run(lambda: build_nodes(args.role, parameters), args.executor, ros_args)
+
+
+def _node_main(module, cls, name, argv=None):
+    """Entry point of a vehicle node that hosts its own wheels' nodes."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _note)
+    _, ros_args = split_ros_args(argv)
+    import importlib
+    node_class = getattr(importlib.import_module(f'tyre_soil_ros.{module}'), cls)
+    return run(lambda: node_class().nodes, None, ros_args, name)
+
+
+def vehicle_simulator(argv=None):
+    """``ros2 run tyre_soil_ros vehicle_simulator``: the vehicle simulator and its wheels."""
+    return _node_main('vehicle_simulator_node', 'VehicleSimulatorNode', 'vehicle_simulator',
+                      argv)
+
+
+def vehicle_planner(argv=None):
+    """``ros2 run tyre_soil_ros vehicle_planner``: the vehicle planner."""
+    return _node_main('vehicle_planner_node', 'VehiclePlannerNode', 'vehicle_planner', argv)
 
 
 if __name__ == '__main__':
