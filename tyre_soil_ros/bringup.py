@@ -13,6 +13,13 @@ Jazzy install ``launch/pressure_adaptation.launch.py`` starts the same processes
 
     bringup --soil paper_dense_sand --plant pressure --actuation pressure \\
             --terrain 20:paper_loose_sand --namespace /wheel_fl
+    bringup --vehicle feda_4x4 --route demo_route      # the vehicle (doc/vehicle_nodes.md)
+
+The vehicle (``--vehicle FILE`` and/or ``--route FILE``, shipped names or paths) is three
+processes, not three per wheel: ``vehicle_simulator`` (every wheel's plant, the shared
+compressor, the route), ``vehicle_host --role estimator`` (one estimator per wheel in its
+namespace, one executor) and ``vehicle_planner`` (per-axle setpoints with preview); the
+supervision below is the same.
 
 Supervision: a node that dies is started again after ``--respawn-delay`` seconds (its
 parameters are those it was started with; the others keep running and hold their safe states
@@ -247,6 +254,51 @@ def loop_commands(soil=LOOP_SOIL, plant='pressure', actuation='pressure',
     return {n: node_command(n, params[n], namespace, files.get(n)) for n in nodes}
 
 
+def _vehicle_path(kind, text):
+    """A vehicle or route file: a path, or the name of a shipped one."""
+    if text is None or os.path.isfile(text):
+        return text
+    if kind == 'vehicle':
+        from .core.vehicle import vehicle_file
+        return vehicle_file(text)
+    from .core.route import route_file
+    return route_file(text)
+
+
+def vehicle_commands(vehicle=None, route=None, sim_time=False, real_time_factor=1.0,
+                     route_start_s=0.0, preview=True, payload_n=None, extra=None):
+    """The commands of the vehicle's three processes (``extra``: {'vehicle_simulator' |
+    'estimator' | 'vehicle_planner': {key: value}}). Vehicle and route files are checked
+    here, so a bad one stops the start naming file and key."""
+    from .core.profiles import load_library
+    from .core.route import load_route
+    from .core.vehicle import load_vehicle
+    extra = extra or {}
+    vehicle_path, route_path = _vehicle_path('vehicle', vehicle), _vehicle_path('route', route)
+    wheels = load_vehicle(vehicle_path, payload_n=payload_n).wheels
+    load_route(route_path, library=load_library())
+    common = {'use_sim_time': True} if sim_time else {}
+    files = {'vehicle_file': vehicle_path or '', 'payload_n': -1.0 if payload_n is None
+             else float(payload_n)}
+    sim = {**files, 'route_file': route_path or '', 'publish_clock': bool(sim_time),
+           'real_time_factor': float(real_time_factor), 'route_start_s': float(route_start_s),
+           **extra.get('vehicle_simulator', {})}
+    planner = {**common, **files, 'preview': bool(preview),
+               **extra.get('vehicle_planner', {})}
+    estimator = [f'{k}={_ros_value(v)}' for k, v in {**common, **extra.get('estimator', {})}
+                 .items()]
+
+    def ros_args(values):
+        return ['--ros-args'] + [a for k, v in values.items()
+                                 for a in ('-p', f'{k}:={_ros_value(v)}')]
+    return {
+        'vehicle_simulator': [find_executable('vehicle_simulator'), *ros_args(sim)],
+        'estimator': [find_executable('vehicle_host'), '--role', 'estimator', '--wheels',
+                      ','.join(wheels), *[a for item in estimator for a in ('--param', item)]],
+        'vehicle_planner': [find_executable('vehicle_planner'), *ros_args(planner)],
+    }
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog='bringup', description=__doc__.split('\n')[0])
     parser.add_argument('--soil', default=LOOP_SOIL, help='soil profile at start')
@@ -271,6 +323,16 @@ def build_parser():
     parser.add_argument('--params-file', action='append', default=[], metavar='NODE=FILE',
                         help='parameter file of NODE instead of the shipped one (the '
                         'command-line choices above still override it; may be repeated)')
+    vehicle = parser.add_argument_group('the vehicle (instead of one wheel)')
+    vehicle.add_argument('--vehicle', default=None, metavar='FILE',
+                         help='vehicle file or shipped name (feda_4x4, feda_6x6)')
+    vehicle.add_argument('--route', default=None, metavar='FILE',
+                         help='route file or shipped name (demo_route)')
+    vehicle.add_argument('--route-start', type=float, default=0.0, metavar='S',
+                         help='start part-way along the route, at its time S')
+    vehicle.add_argument('--payload', type=float, default=None, metavar='N')
+    vehicle.add_argument('--no-preview', action='store_true',
+                         help='the rear axle does not use the front axle\'s soil')
     policy = RestartPolicy()
     parser.add_argument('--respawn-delay', type=float, default=policy.delay_s, metavar='S',
                         help='restart a node that died after S seconds')
@@ -294,9 +356,15 @@ def main(argv=None):
             parser.error(f'--params-file {item!r}: no such file {path}')
         files[node] = path
     try:
-        commands = loop_commands(args.soil, args.plant, args.actuation, args.scenario,
-                                 args.load, args.terrain, args.namespace, args.sim_time,
-                                 args.real_time_factor, params_files=files, mode=args.mode)
+        if args.vehicle or args.route:
+            commands = vehicle_commands(args.vehicle, args.route, args.sim_time,
+                                        args.real_time_factor, args.route_start,
+                                        not args.no_preview, args.payload)
+        else:
+            commands = loop_commands(args.soil, args.plant, args.actuation, args.scenario,
+                                     args.load, args.terrain, args.namespace, args.sim_time,
+                                     args.real_time_factor, params_files=files,
+                                     mode=args.mode)
     except (FileNotFoundError, ValueError) as exc:
         print(f'bringup: error: {exc}', file=sys.stderr)
         return 2
