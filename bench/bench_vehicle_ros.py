@@ -23,8 +23,10 @@ Layouts (doc/vehicle_nodes.md says which one the vehicle uses and why):
   single-wheel bringup repeated in /wheel_<id> namespaces: the reference;
 * ``hosted``: ``vehicle_host`` per role, three processes for the whole vehicle, each node
   in its wheel's namespace on one executor (events unless said);
-* ``vehicle``: the vehicle layout of ``bringup --vehicle`` when present (the vehicle
-  simulator, the hosted estimators and the vehicle planner).
+* ``vehicle``: the layout of ``bringup --vehicle`` (``vehicle_simulator``: the wheels'
+  simulator nodes stepped together with the shared compressor; ``vehicle_host --role
+  estimator``; ``vehicle_planner``: one node for the vehicle), on the demo route from
+  ``ROUTE_START_S``, at the vehicle's rates (its simulator's defaults).
 
 Rates: ``default`` is the single-wheel default (1 ms plant step batched every 5 ms; wheel,
 deflection and load at 200 Hz, pressure and truth 100 Hz, speed 50 Hz); ``vehicle`` the
@@ -47,7 +49,10 @@ import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 from tyre_soil_ros import interfaces as itf  # noqa: E402
-from tyre_soil_ros.bringup import find_executable, Loop, node_command  # noqa: E402
+from tyre_soil_ros.bringup import (find_executable, Loop, node_command,  # noqa: E402
+                                   vehicle_commands)
+from tyre_soil_ros.schemas.vehicle_simulator import (SCHEMA as VEHICLE_SCHEMA,  # noqa: E402
+                                                     WHEEL_RATES)
 from tyre_soil_ros.vehicle_host import wheel_namespace  # noqa: E402
 
 NS = 1_000_000_000
@@ -56,11 +61,11 @@ WHEELS = {'4x4': ('fl', 'fr', 'rl', 'rr'), '6x6': ('fl', 'fr', 'ml', 'mr', 'rl',
 
 #: The simulator's single-wheel defaults (schemas/simulator.py), named for the table.
 DEFAULT_RATES = {}
-#: The vehicle's rates: the plant still steps at 1 ms (its modes need it: doc/model.md), but
-#: in batches of 20 ms; wheel and deflection at 50 Hz, load and pressure 20 Hz, truth 10 Hz.
-VEHICLE_RATES = {'update_period_s': 0.02, 'wheel_rate_hz': 50.0, 'deflection_rate_hz': 50.0,
-                 'load_rate_hz': 50.0, 'pressure_rate_hz': 20.0, 'truth_rate_hz': 10.0,
-                 'speed_rate_hz': 20.0}
+#: The vehicle's rates (the vehicle simulator's defaults, schemas/vehicle_simulator.py): the
+#: plant still steps at 1 ms, in batches of 20 ms; wheel, deflection and load at 50 Hz,
+#: pressure and speed 20 Hz, truth 10 Hz.
+VEHICLE_RATES = {'update_period_s': 0.02,
+                 **{p.name: p.default for p in VEHICLE_SCHEMA if p.name in WHEEL_RATES}}
 #: Every wheel's plant: the planner's case (pressure plant and actuation, moving at 8 m/s).
 SIM_COMMON = {'plant': 'pressure', 'actuation': 'pressure', 'soil_profile': 'paper_dense_sand',
               'load_scenario': 'constant', 'speed_mps': 8.0}
@@ -231,10 +236,19 @@ COLUMNS = [('figure', 'configuration'), ('processes', 'procs'), ('cpu_total', 'C
            ('command_rate_min_hz', 'min cmd Hz'), ('load_average_1', 'load 1 min')]
 
 
+#: Where the vehicle layout starts on the demo route: 30 s in, braking from 50 to 10 km/h
+#: onto the loose sand (the front axle reaches it at 31.7 s), so the pressures move.
+ROUTE_START_S = 30.0
+
+
 def runs(quick):
     """(label, commands, wheels, position rate) of every configuration."""
     out = []
     for name, wheels in WHEELS.items():
+        out.append((f'{name}, vehicle (bringup --vehicle)',
+                    vehicle_commands(f'feda_{name}', 'demo_route',
+                                     route_start_s=ROUTE_START_S), wheels,
+                    VEHICLE_RATES['wheel_rate_hz']))
         for rates_name, rates in (('default', DEFAULT_RATES), ('vehicle', VEHICLE_RATES)):
             position = rates.get('wheel_rate_hz', 200.0)
             out.append((f'{name}, hosted (events), {rates_name} rates',
@@ -245,13 +259,13 @@ def runs(quick):
             out.append((f'{name}, per-wheel processes, vehicle rates',
                         per_wheel_commands(wheels, VEHICLE_RATES), wheels, 50.0))
     if quick:
-        out = [r for r in out if 'vehicle rates' in r[0] and 'hosted (events)' in r[0]]
+        out = [r for r in out if 'bringup --vehicle' in r[0]]
     return out
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--quick', action='store_true', help='the two chosen layouts only')
+    parser.add_argument('--quick', action='store_true', help='the vehicle layout only')
     parser.add_argument('--window', type=float, default=None, help='window per run (s)')
     parser.add_argument('--only', default=None,
                         help='substrings of the configurations to run, separated by ;')
