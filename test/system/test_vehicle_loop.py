@@ -1,0 +1,179 @@
+"""The 4x4 over DDS: ``bringup --vehicle`` (vehicle simulator, hosted estimators, vehicle
+planner), in simulated time, observed by a Peer on every wheel's topics.
+
+Two drives, each bounded (the nodes start in 1-6 s here; the drives take 20-45 s of
+simulated time; the bounds are three times that and more, with the simulation allowed to
+run at half real time on a loaded machine):
+
+* a crawl (2 km/h) from dense onto loose sand: every wheel's estimate tracks its own soil
+  (the front axle's on loose sand while the rear's is still on dense sand: a mix-up of the
+  wheels' topics would show as 80 mm), and with preview the rear axle's pressure command
+  moves before the rear wheels reach the loose sand;
+* the demo route from dense sand onto the road, speeding up from 30 to 60 km/h: no wheel
+  is ever commanded below its p_min(v) at the vehicle's speed and its load.
+"""
+
+import os
+
+import pytest
+from ros_helpers import NodeProcess, Peer
+
+from tyre_soil_ros import interfaces as itf
+from tyre_soil_ros.core.mobility import admissible_interval, MobilityModel
+from tyre_soil_ros.core.profiles import load_library
+from tyre_soil_ros.core.route import load_route, route_file
+from tyre_soil_ros.core.vehicle import load_vehicle
+
+pytestmark = pytest.mark.timeout(400)
+
+NS = 1_000_000_000
+WHEELS = ('fl', 'fr', 'rl', 'rr')
+CRAWL_ROUTE = """\
+name: crawl_route
+description: dense sand, then loose sand from 20 m, at 2 km/h (test)
+segments:
+  - {from_m: 0.0, to_m: 20.0, soil: paper_dense_sand}
+  - {from_m: 20.0, to_m: 80.0, soil: paper_loose_sand}
+speed_profile:
+  - {distance_m: 0.0, speed_kmh: 0.0}
+  - {distance_m: 1.0, speed_kmh: 2.0}
+  - {distance_m: 80.0, speed_kmh: 2.0}
+"""
+CHANGE_M = 20.0
+
+
+@pytest.fixture
+def vehicle_domain():
+    """A domain of this run's range (TEST_DOMAIN_BASE/SPAN, up to 232: Fast DDS's
+    largest on Linux), by process id so parallel runs differ."""
+    base = int(os.environ.get('TEST_DOMAIN_BASE', '20'))
+    span = int(os.environ.get('TEST_DOMAIN_SPAN', '82'))
+    return min(base + (os.getpid() + 7) % span, 232)
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
+class Drive:
+    """bringup --vehicle as a process and a Peer recording every wheel's topics."""
+
+    def __init__(self, domain_id, tmp_path, route, start_s, preview=True):
+        args = ['--vehicle', 'feda_4x4', '--route', route, '--route-start', str(start_s),
+                '--sim-time', '--log-dir', str(tmp_path / 'logs')]
+        if not preview:
+            args.append('--no-preview')
+        self.proc = NodeProcess('bringup', args, domain_id=domain_id,
+                                log_path=str(tmp_path / 'bringup.log'))
+        self.peer = Peer(domain_id)
+        self.start_s = start_s
+        self.data = {}
+        topics = {'distance': itf.VEHICLE_DISTANCE, 'speed': itf.VEHICLE_SPEED,
+                  'wheel_states': itf.VEHICLE_WHEEL_STATES}
+        for w in WHEELS:
+            ns = f'/wheel_{w}'
+            for key, topic in (('estimate', itf.ESTIMATE_SINKAGE),
+                               ('truth', itf.TRUTH_SINKAGE),
+                               ('command', itf.PRESSURE_COMMAND)):
+                topics[f'{w}_{key}'] = itf.wheel_topic(ns, topic)
+        for key, topic in topics.items():
+            self.data[key] = self.peer.collect(*topic)
+
+    def route_time(self, msg):
+        """Route time (s) of a message stamped in simulated time."""
+        return self.start_s + _stamp(msg) / NS
+
+    def run_until(self, route_time_s, timeout_s):
+        """Spin until the vehicle's route time passes ``route_time_s``."""
+        self.proc.start()
+        dist = self.data['distance']
+        ok = self.peer.spin_until(
+            lambda: dist and dist[-1].vector.y >= route_time_s, timeout_s)
+        log = (self.proc.log_path and open(self.proc.log_path).read()) or ''
+        assert ok, (f'route time {route_time_s:.1f} s not reached in {timeout_s:g} s (at '
+                    f'{dist[-1].vector.y if dist else None}); bringup log:\n{log[-2000:]}')
+
+    def close(self):
+        self.proc.stop()
+        self.peer.close()
+
+
+def _near(series, route_time_s, window_s, drive):
+    """Mean of vector.x over [t - window, t] of a Vector3Stamped series."""
+    vals = [m.vector.x for m in series
+            if route_time_s - window_s <= drive.route_time(m) <= route_time_s]
+    assert vals, f'no messages in [{route_time_s - window_s:.1f}, {route_time_s:.1f}] s'
+    return sum(vals) / len(vals)
+
+
+def test_crawl_estimates_per_wheel_and_preview_starts_the_rear_early(
+        vehicle_domain, tmp_path):
+    path = tmp_path / 'crawl_route.yaml'
+    path.write_text(CRAWL_ROUTE)
+    route = load_route(str(path), library=load_library())
+    vehicle = load_vehicle()
+    offset = vehicle.offset_m('rl')
+    start = route.time_at(CHANGE_M - 6.0)          # the front axle 6 m before the change
+    t_front = route.time_at(CHANGE_M)              # the front axle reaches the loose sand
+    t_rear = route.time_at(CHANGE_M + offset)      # the rear axle does, 5.9 s later
+    drive = Drive(vehicle_domain, tmp_path, str(path), start)
+    try:
+        drive.run_until(t_rear - 0.3, timeout_s=240)
+    finally:
+        drive.close()
+    data = drive.data
+    # 1. Every wheel's estimate tracks its own soil, just before the rear axle's change:
+    # the front on loose sand (about 90 mm), the rear still on dense sand (about 10 mm).
+    t = t_rear - 0.5
+    truths = {w: _near(data[f'{w}_truth'], t, 1.0, drive) for w in WHEELS}
+    assert min(truths['fl'], truths['fr']) > max(truths['rl'], truths['rr']) + 0.05, truths
+    for w in WHEELS:
+        est = _near(data[f'{w}_estimate'], t, 1.0, drive)
+        # 10 % or 2 mm: the estimator's error while the front's pressure moves (its bench:
+        # 0.1-0.3 mm RMSE at rest); a wrong wheel's soil would be 50 mm or more off.
+        assert abs(est - truths[w]) < max(0.1 * truths[w], 2e-3), (w, est, truths)
+    # 2. Preview: the rear's command leaves its starting value (276 kPa) before the rear
+    # wheels reach the loose sand.
+    for w in ('rl', 'rr'):
+        cmds = data[f'{w}_command']
+        assert cmds, f'no command for {w}'
+        first = cmds[0].fluid_pressure
+        moved = [drive.route_time(m) for m in cmds if abs(m.fluid_pressure - first) > 2e3]
+        assert moved, f'{w}: the command never moved from {first / 1e3:.1f} kPa'
+        assert t_front < moved[0] < t_rear, (w, t_front, moved[0], t_rear)
+
+
+def test_demo_route_speed_up_never_commands_below_the_speed_limit(vehicle_domain, tmp_path):
+    """From dense sand at 30 km/h onto the road and up to 60 km/h (demo route, 1450-1650 m):
+    the highway setting's p_min must be commanded before the vehicle is at its speed."""
+    route = load_route(route_file(), library=load_library())
+    start, end = route.time_at(1450.0), route.time_at(1650.0)
+    drive = Drive(vehicle_domain, tmp_path, 'demo_route', start)
+    try:
+        drive.run_until(end, timeout_s=300)
+    finally:
+        drive.close()
+    data = drive.data
+    model = MobilityModel()
+    speeds = [(drive.route_time(m), m.twist.linear.x) for m in data['speed']]
+    states = data['wheel_states']
+    assert speeds and states
+    checked = 0
+    for w in WHEELS:
+        for cmd in data[f'{w}_command']:
+            t = drive.route_time(cmd)
+            # The speed and the load at the command's time (the latest published before it).
+            v = max((s for s in speeds if s[0] <= t), default=None)
+            st = [m for m in states if drive.route_time(m) <= t]
+            if v is None or not st:
+                continue
+            load = st[-1].effort[list(st[-1].name).index(w)]
+            lower = admissible_interval(model, load, v[1] * 3.6)[0]
+            # The planner knows the load only as measured (sensors/load, sigma 50 N): p_min
+            # goes as F^(1/0.657) (doc/planner.md), so 3 sigma of load is this much p_min.
+            tol = lower / 0.657 * 3 * 50.0 / load
+            assert cmd.fluid_pressure / 1e3 >= lower - tol, (w, t, cmd.fluid_pressure, lower)
+            checked += 1
+    assert checked > 100
+    # The speed-up reached the highway setting's speeds, so the test covered a re-inflation.
+    assert max(s[1] for s in speeds) * 3.6 > 48.0
