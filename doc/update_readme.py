@@ -14,7 +14,8 @@ import sys
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 README = os.path.join(ROOT, 'README.md')
-NODES = ('simulator', 'estimator', 'controller', 'planner')
+NODES = ('simulator', 'estimator', 'controller', 'planner', 'vehicle_simulator',
+         'vehicle_planner')
 END_MARKER = '<!-- /params -->'
 
 

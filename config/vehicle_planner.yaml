@@ -1,0 +1,22 @@
+# Parameters of the vehicle_planner node, every one with its default (table and meaning in
+# doc/vehicle_planner.md). Generated from tyre_soil_ros/schemas/vehicle_planner.py by
+# `python -m tyre_soil_ros.tools.config_files`: edit the schema, not this file.
+#   ros2 run tyre_soil_ros vehicle_planner --ros-args --params-file <share>/config/vehicle_planner.yaml
+# Units: SI except pressures in kPa where the name says so.
+# Commands every wheel's command/tyre_pressure: run it instead of the
+# per-wheel planners or controllers (doc/vehicle_nodes.md).
+vehicle_planner:
+  ros__parameters:
+    executor: 'events'                      # events | single; read-only
+    vehicle_file: ''                        # read-only
+    payload_n: -1.0                         # N; read-only
+    preview: true
+    preview_margin_s: 5.0                   # s
+    compressor_budget: true
+    speed_margin_kmh: 5.0                   # km/h
+    advisory_tolerance_kpa: 3.0             # kPa
+    deadband_kpa: 1.0                       # kPa
+    decision_period_s: 0.1                  # s; read-only
+    speed_timeout_s: 0.5                    # s
+    frame_id: 'base_link'                   # read-only
+    diagnostics_period_s: 1.0               # s; read-only
