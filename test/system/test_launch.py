@@ -27,11 +27,3 @@ def test_launch_description_has_the_four_nodes():
     description = module.generate_launch_description()
     nodes = [e for e in description.entities if type(e).__name__ == 'Node']
     assert len(nodes) == 4
-
-
-VEHICLE_LAUNCH = os.path.join(REPO, 'launch', 'vehicle.launch.py')
-
-
-def test_vehicle_launch_file_is_valid_python():
-    with open(VEHICLE_LAUNCH, encoding='utf-8') as stream:
-        compile(stream.read(), VEHICLE_LAUNCH, 'exec')

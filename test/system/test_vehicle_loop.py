@@ -177,3 +177,12 @@ def test_demo_route_speed_up_never_commands_below_the_speed_limit(vehicle_domain
     assert checked > 100
     # The speed-up reached the highway setting's speeds, so the test covered a re-inflation.
     assert max(s[1] for s in speeds) * 3.6 > 48.0
+
+
+def test_vehicle_launch_file_is_valid_python():
+    """launch/vehicle.launch.py compiles (launch itself has no PyPI wheels: run on a Jazzy
+    install with ros2 launch)."""
+    from repo_paths import REPO
+    path = os.path.join(REPO, 'launch', 'vehicle.launch.py')
+    with open(path, encoding='utf-8') as stream:
+        compile(stream.read(), path, 'exec')
