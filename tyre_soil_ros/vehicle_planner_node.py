@@ -90,7 +90,8 @@ class VehiclePlannerNode(Node):
     def _on_bekker(self, wheel, key, msg):
         scalar = self._read(f'{wheel} bekker_{key}', lambda m: conv.read_scalar(m, key), msg)
         if scalar is not None:
-            self.loop.on_bekker(wheel, key, scalar[0], scalar[2], self.now_ns())
+            self.loop.on_bekker(wheel, key, scalar[0], scalar[2],
+                                conv.stamp_to_ns(msg.header.stamp))
 
     def _on_speed(self, msg):
         speed = self._read('speed', conv.read_speed, msg)

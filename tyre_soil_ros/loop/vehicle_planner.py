@@ -102,17 +102,21 @@ class VehiclePlannerLoop:
         self.load[wheel] = (newton, stamp_ns)
 
     def on_bekker(self, wheel, key, value, valid, stamp_ns):
-        """estimate/bekker_k or bekker_n of a wheel; a front wheel's soil is recorded in the
-        map at the first axle's distance."""
+        """estimate/bekker_k or bekker_n of a wheel (``stamp_ns``: the message's stamp, the
+        estimate's sample); a front wheel's soil is recorded in the map at the first axle's
+        distance."""
         if key == 'k' and not (valid and value > 0.0):
             return self.rejected(f'{wheel} bekker_k', 'invalid', f'k = {value} (valid '
                                  f'{valid})')
         if key == 'n' and not 0.0 < value <= 3.0:
             return self.rejected(f'{wheel} bekker_n', 'out_of_range', f'n = {value}')
-        self.bekker[wheel][key] = (value, stamp_ns)
-        soil = self.soil(wheel)
-        if soil is not None and wheel in self.front and self.distance is not None:
-            self.soil_map.record(self.distance[0], soil)
+        b = self.bekker[wheel]
+        b[key] = (value, stamp_ns)
+        # The estimator publishes k and n of one sample with the same stamp: record the pair
+        # once it is complete (a new k with the previous n is no soil anyone estimated).
+        if (wheel in self.front and self.distance is not None and b['k'] is not None
+                and b['n'] is not None and b['k'][1] == b['n'][1]):
+            self.soil_map.record(self.distance[0], self.soil(wheel))
 
     def on_speed(self, mps, stamp_ns):
         """vehicle/speed (m/s)."""
