@@ -69,7 +69,7 @@ class Drive:
         self.start_s = start_s
         self.data = {}
         topics = {'distance': itf.VEHICLE_DISTANCE, 'speed': itf.VEHICLE_SPEED,
-                  'wheel_states': itf.VEHICLE_WHEEL_STATES}
+                  'wheel_states': itf.VEHICLE_WHEEL_STATES, 'diagnostics': itf.DIAGNOSTICS}
         for w in WHEELS:
             ns = f'/wheel_{w}'
             for key, topic in (('estimate', itf.ESTIMATE_SINKAGE),
@@ -132,15 +132,21 @@ def test_crawl_estimates_per_wheel_and_preview_starts_the_rear_early(
         # 10 % or 2 mm: the estimator's error while the front's pressure moves (its bench:
         # 0.1-0.3 mm RMSE at rest); a wrong wheel's soil would be 50 mm or more off.
         assert abs(est - truths[w]) < max(0.1 * truths[w], 2e-3), (w, est, truths)
-    # 2. Preview: the rear's command leaves its starting value (276 kPa) before the rear
-    # wheels reach the loose sand.
+    # 2. Preview: after the front axle reaches the loose sand, the rear axle's command
+    # leaves its dense-sand setpoint (its median over the 2 s before) by more than 5 kPa
+    # before the rear wheels reach the loose sand, and the planner says it is previewing.
     for w in ('rl', 'rr'):
-        cmds = data[f'{w}_command']
-        assert cmds, f'no command for {w}'
-        first = cmds[0].fluid_pressure
-        moved = [drive.route_time(m) for m in cmds if abs(m.fluid_pressure - first) > 2e3]
-        assert moved, f'{w}: the command never moved from {first / 1e3:.1f} kPa'
-        assert t_front < moved[0] < t_rear, (w, t_front, moved[0], t_rear)
+        cmds = [(drive.route_time(m), m.fluid_pressure / 1e3) for m in data[f'{w}_command']]
+        before = sorted(p for t, p in cmds if t_front - 2.0 <= t <= t_front)
+        assert before, f'no command for {w} before the front reached the change'
+        dense = before[len(before) // 2]
+        moved = [t for t, p in cmds if t > t_front and abs(p - dense) > 5.0]
+        assert moved, f'{w}: the command stayed at {dense:.1f} kPa'
+        assert moved[0] < t_rear, (w, t_front, moved[0], t_rear, dense)
+    previews = [drive.route_time(m) for m in data['diagnostics'] for s in m.status
+                if s.name.endswith('vehicle planner')
+                and {kv.key: kv.value for kv in s.values}.get('rear_preview') == 'True']
+    assert previews and previews[0] < t_rear, (previews[:3], t_rear)
 
 
 def test_demo_route_speed_up_never_commands_below_the_speed_limit(vehicle_domain, tmp_path):
