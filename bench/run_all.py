@@ -7,7 +7,8 @@ Runs, each as its own process with this source tree first on PYTHONPATH: bench_m
 bench_estimator.py (the estimator's accuracy and cost, if present; owned by the estimator),
 bench_quality.py (closed loop vs passive), bench_ros_loop.py (the ROS
 loop: rate, jitter, latency, CPU, memory, executors) and bench_startup.py (node start-up
-CPU). Each writes bench/results/<name>.json (with the machine's CPU count/model and the
+CPU) and bench_vehicle_ros.py (the 4x4 and 6x6 vehicle: CPU and memory per process
+layout). Each writes bench/results/<name>.json (with the machine's CPU count/model and the
 versions used) and its own detailed table, kept in bench/results/<name>.txt. Benchmarks
 report; they do not pass or fail on time.
 """
@@ -32,6 +33,7 @@ BENCHES = [
     ('quality', 'bench_quality.py', []),
     ('ros_loop', 'bench_ros_loop.py', []),
     ('startup', 'bench_startup.py', []),
+    ('vehicle_ros', 'bench_vehicle_ros.py', []),
 ]
 
 COLUMNS = [('section', 'bench'), ('figure', 'figure'), ('value', 'value'), ('unit', 'unit'),
@@ -201,8 +203,28 @@ def startup_rows(data):
             for r in data['rows']]
 
 
+def vehicle_ros_rows(data):
+    rows = []
+    for r in data['rows']:
+        if 'error' in r:
+            rows.append({'figure': r['figure'], 'value': None, 'detail': 'ERROR ' + r['error']})
+            continue
+        four = r['figure'].startswith('4x4')
+        # The figure against the target: the CPU the loop takes in real time (the measured
+        # CPU scaled to 1000 steps/s: on a busy machine a starved simulator steps slower).
+        value = r.get('cpu_real_time') or r['cpu_total']
+        rows.append({'figure': f'{r["figure"]}: CPU in real time, {r["processes"]} processes',
+                     'value': value, 'unit': 'cores', 'target': '< 1.5' if four else None,
+                     'met': (value < 1.5) if four else None,
+                     'detail': f'measured {r["cpu_total"]:.2f} cores at '
+                               f'{r.get("step_rate_min_hz") or math.nan:.0f} steps/s; RSS '
+                               f'{r["rss_total_mb"]:.0f} MB; load {r["load_average_1"]:.1f}'})
+    return rows
+
+
 SECTIONS = {'model': model_rows, 'mobility': mobility_rows, 'estimator': estimator_rows,
-            'quality': quality_rows, 'ros_loop': ros_rows, 'startup': startup_rows}
+            'quality': quality_rows, 'ros_loop': ros_rows, 'startup': startup_rows,
+            'vehicle_ros': vehicle_ros_rows}
 
 
 def main(argv=None):
