@@ -33,7 +33,8 @@ with ``per_wheel``; ``Vehicle.pressure_groups``):
    shows a soil ahead whose optimum is lower and the compressor cannot finish the rise
    before the channel gets there (the air would be vented again). (c) While the reserve is
    below its brake-priority threshold an inflation cannot be delivered; it is still
-   planned (the CTIS starts when the reserve recovers) and flagged.
+   planned (the CTIS starts when the reserve recovers) and flagged. Rule (b) looks ahead
+   in the map, so it acts only with ``preview`` on.
 5. **Speed advisory.** Each channel's highest safe speed at its measured pressure (the
    speed table at each wheel's load, ``advisory_tolerance_kpa`` as the single-wheel
    planner), and the vehicle's: the lowest of its channels'.
@@ -246,8 +247,8 @@ class VehiclePlanner:
         """(lo, lo constraint, hi, hi constraint) of a channel: its wheels' intersection.
         ParameterError when they leave no pressure."""
         lo, lo_name, hi, hi_name = -math.inf, '', math.inf, ''
-        for w in wheels:
-            a, a_name, b, b_name = admissible_interval(self.model, loads[w], v_kmh)
+        for load in sorted({loads[w] for w in wheels}):
+            a, a_name, b, b_name = admissible_interval(self.model, load, v_kmh)
             if a > lo:
                 lo, lo_name = a, a_name
             if b < hi:
@@ -277,11 +278,21 @@ class VehiclePlanner:
 
     def resistance_n(self, soils, loads, wheels, pressure_kpa):
         """Sum of the wheels' R (N) at one pressure, and the largest sinkage (m)."""
-        total, sink = 0.0, 0.0
+        r, z = self.resistances(soils, loads, wheels, [pressure_kpa])
+        return float(r[0]), float(z[0])
+
+    def resistances(self, soils, loads, wheels, pressures_kpa):
+        """Sums of the wheels' R (N) and their largest sinkage (m) at each pressure (two
+        arrays); wheels on one soil under one load are computed once."""
+        groups = {}
         for w in wheels:
-            c = self.model.curve(soils[w], loads[w], [pressure_kpa])
-            total += float(c['total_resistance_N'][0])
-            sink = max(sink, float(c['sinkage_m'][0]))
+            key = (soil_key(soils[w]), loads[w])
+            groups.setdefault(key, [w, 0])[1] += 1
+        total = sink = 0.0
+        for first, count in groups.values():
+            c = self.model.curve(soils[first], loads[first], pressures_kpa)
+            total = total + count * c['total_resistance_N']
+            sink = np.maximum(sink, c['sinkage_m'])
         return total, sink
 
     def optimum(self, soils, loads, wheels, v_kmh, lo, hi):
@@ -303,8 +314,7 @@ class VehiclePlanner:
         if hi - lo <= self.model.xatol_kpa:
             return lo, 'channel_min'
         grid = np.linspace(lo, hi, self.model.grid_points)
-        total = sum(self.model.curve(soils[w], loads[w], grid)['total_resistance_N']
-                    for w in wheels)
+        total = self.resistances(soils, loads, wheels, grid)[0]
         i = int(np.argmin(total))
 
         def f(p):
@@ -392,8 +402,8 @@ class VehiclePlanner:
                 setpoints[w] = target
             r_now = r_set = sink = math.nan
             if plan['estimated']:
-                r_now = self.resistance_n(soils, loads, wheels, p_now)[0]
-                r_set, sink = self.resistance_n(soils, loads, wheels, target)
+                r, z = self.resistances(soils, loads, wheels, [p_now, target])
+                r_now, r_set, sink = float(r[0]), float(r[1]), float(z[1])
                 total_now += r_now
                 total_set += r_set
             else:
@@ -442,7 +452,7 @@ class VehiclePlanner:
         target, binding = self.optimum(soils, loads, wheels, v_kmh, lo, hi)
         plan.update(target=target, optimum=target, binding=binding)
         ahead = self._ahead(group, distance_m, soil_map, speed_mps)
-        if cfg.preview and ahead is not None:
+        if ahead is not None:
             d_change, soil_next, time_to = ahead
             nxt = {w: soil_next for w in wheels}
             p_next, b_next = self.optimum(nxt, loads, wheels, v_kmh, lo, hi)
@@ -457,8 +467,10 @@ class VehiclePlanner:
 
     def _ahead(self, group, distance_m, soil_map, speed_mps):
         """(distance, soil, time to reach s) of the next change the map holds ahead of a
-        channel, or None (no map, no distance, standing still, nothing ahead)."""
-        if soil_map is None or distance_m is None or speed_mps <= 0.0:
+        channel, or None (preview off, no map, no distance, standing still, nothing
+        ahead)."""
+        if (not self.config.preview or soil_map is None or distance_m is None
+                or speed_mps <= 0.0):
             return None
         position = distance_m - self.offsets[group]
         nxt = soil_map.next_change(position)
