@@ -1,0 +1,229 @@
+"""The vehicle in the main job: the 4x4 on the demo route, offline and over DDS.
+
+    python -m tyre_soil_ros.tools.vehicle_demo --out build/demo        # (make demo calls it)
+
+Two parts, written to ``OUT/vehicle/``:
+
+1. **The whole route, offline** (``core.vehicle_sim.compare``: quasi-static wheels, perfect
+   soil estimates, the shared compressor): energy per km passive, adaptive and adaptive
+   with preview, and the preview gain on the rear axle (doc/vehicle.md).
+2. **A stretch of it over DDS**: ``bringup --vehicle`` (the vehicle simulator with every
+   wheel's dynamic plant, one estimator per wheel, the vehicle planner) in simulated time
+   from ``--start`` to ``--end`` of route time (default: braking on the road at 30 s, onto
+   the loose sand at 400 m, until 80 s), recorded to a rosbag2 (``vehicle_bag``, MCAP).
+   From the bag: per-axle pressure, sinkage (ground truth), motion resistance (the mobility
+   model at each wheel's true pressure, load and soil) and the compressor's reserve
+   against the first axle's distance (``vehicle.png``), and the energy per km of that
+   stretch against the passive drive's over the same stretch.
+
+Figures are printed and written to ``vehicle_summary.json``.
+"""
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+NS = 1_000_000_000
+#: The DDS stretch (route time, s): at 30 s the vehicle brakes from 50 km/h on the road
+#: (320 m), the front axle reaches the loose sand at 42.2 s (400 m), the rear 1.2 s later;
+#: at 80 s the vehicle is 505 m along, deflating in the loose sand (2 kPa/s at most).
+START_S, END_S = 30.0, 80.0
+
+
+def _topics():
+    from rclpy.qos import HistoryPolicy, QoSProfile
+    from .. import interfaces as itf
+    topics = [itf.VEHICLE_DISTANCE, itf.VEHICLE_SPEED, itf.VEHICLE_RESERVE,
+              itf.VEHICLE_WHEEL_STATES, itf.VEHICLE_SETPOINTS, itf.VEHICLE_SPEED_ADVISORY]
+    for wheel in ('fl', 'fr', 'rl', 'rr'):
+        for topic in (itf.TRUTH_SINKAGE, itf.ESTIMATE_SINKAGE, itf.PRESSURE_COMMAND,
+                      itf.ESTIMATE_BEKKER_K, itf.ESTIMATE_BEKKER_N):
+            topics.append(itf.wheel_topic(f'/wheel_{wheel}', topic))
+    return [itf.Topic(t.name, t.type, QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL,
+                                                 reliability=t.qos.reliability))
+            for t in topics]
+
+
+def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print):
+    """``bringup --vehicle`` over [start_s, end_s] of route time, recorded; the recorder."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from ..bringup import Loop, vehicle_commands
+    from ..recorder import Recorder
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    commands = vehicle_commands('feda_4x4', 'demo_route', sim_time=True,
+                                route_start_s=start_s)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    recorder = Recorder(_topics(), name='vehicle_recorder', context=context,
+                        parameter_overrides=[Parameter('use_sim_time', value=True)])
+    executor = EventsExecutor(context=context)
+    executor.add_node(recorder)
+    loop = Loop(commands, env=env, log_dir=os.path.join(out_dir, 'logs'))
+    duration = end_s - start_s
+    try:
+        loop.start()
+        begin = last = time.monotonic()
+        sim = 0.0
+        while sim < duration:
+            executor.spin_once(timeout_sec=0.05)
+            sim = recorder.get_clock().now().nanoseconds * 1e-9
+            now = time.monotonic()
+            if loop.failed():
+                raise RuntimeError(f'{loop.failed()} exited; see {loop.log_dir}')
+            if now - begin > 4 * duration + 60:
+                raise RuntimeError(f'the vehicle did not reach {duration:g} s of simulated '
+                                   f'time in {now - begin:.0f} s (at {sim:.1f} s)')
+            if now - last > 10.0:
+                last = now
+                progress(f'  [vehicle] route time {start_s + sim:5.1f} / {end_s:g} s')
+    finally:
+        loop.stop()
+        executor.shutdown()
+    recorder.write_mcap(os.path.join(out_dir, 'vehicle_bag'))
+    recorder.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return recorder
+
+
+def _t(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def analyse(recorder, vehicle, route, library, start_s):
+    """Per-axle series against the first axle's distance, and the stretch's energy."""
+    from ..core.mobility import MobilityModel
+    model = MobilityModel()
+    dist = [m for _, m in recorder.decoded('vehicle/distance')]
+    states = [m for _, m in recorder.decoded('vehicle/wheel_states')]
+    reserve = [m for _, m in recorder.decoded('vehicle/compressor/reserve')]
+    t_d = np.array([_t(m) for m in dist])
+    d = np.array([m.vector.x for m in dist])
+    speeds = [m for _, m in recorder.decoded('vehicle/speed')]
+    speed = np.interp(t_d, [_t(m) for m in speeds], [m.twist.linear.x for m in speeds])
+    out = {'distance_m': d.tolist(), 'reserve_kpa': np.interp(
+        t_d, [_t(m) for m in reserve], [m.fluid_pressure / 1e3 for m in reserve]).tolist(),
+        'axles': {}}
+    names = list(states[0].name)
+    t_s = np.array([_t(m) for m in states])
+    energy = 0.0
+    dt = np.diff(t_d, prepend=t_d[0])
+    for axle in vehicle.axles:
+        pressure = np.zeros_like(d)
+        resistance = np.zeros_like(d)
+        sinkage = np.zeros_like(d)
+        for w in axle.wheels:
+            i = names.index(w)
+            p = np.interp(t_d, t_s, [m.position[i] / 1e3 for m in states])
+            load = np.interp(t_d, t_s, [m.effort[i] for m in states])
+            truth = [m for _, m in recorder.decoded(f'/wheel_{w}/ground_truth/sinkage')]
+            z = np.interp(t_d, [_t(m) for m in truth], [m.vector.x for m in truth])
+            r = np.array([float(model.curve(library[route.soil_at(x - axle.position_m)], f,
+                                            pk)['total_resistance_N'][0])
+                          for x, f, pk in zip(d, load, p)])
+            pressure += p / len(axle.wheels)
+            sinkage += z / len(axle.wheels)
+            resistance += r
+        energy += float(np.sum(resistance * speed * dt))
+        out['axles'][axle.name] = {'pressure_kpa': pressure.tolist(),
+                                   'sinkage_mm': (1e3 * sinkage).tolist(),
+                                   'resistance_n': resistance.tolist()}
+    km = (d[-1] - d[0]) / 1000.0
+    out['energy_kj_per_km'] = energy / 1e3 / km if km > 0 else float('nan')
+    out['route_time_s'] = [start_s + float(t) for t in t_d]
+    return out
+
+
+def passive_stretch(runs, route_times, distance_m):
+    """The offline passive drive's energy per km over the same stretch (route times)."""
+    r = runs['passive']
+    mask = (r.time_s >= route_times[0]) & (r.time_s <= route_times[-1])
+    dt = np.diff(r.time_s, prepend=r.time_s[0])
+    energy = sum(float(np.sum((r.resistance_n[w] * r.speed_mps * dt)[mask]))
+                 for w in r.resistance_n)
+    km = (distance_m[-1] - distance_m[0]) / 1000.0
+    return energy / 1e3 / km
+
+
+def plot(series, path):
+    """Per-axle pressure, sinkage, resistance and the reserve against distance."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    d = series['distance_m']
+    for name, axle in series['axles'].items():
+        axes[0].plot(d, axle['pressure_kpa'], label=name)
+        axes[1].plot(d, axle['sinkage_mm'], label=name)
+        axes[2].plot(d, axle['resistance_n'], label=name)
+    axes[3].plot(d, series['reserve_kpa'], color='k')
+    for ax, label in zip(axes, ('pressure (kPa)', 'sinkage (mm)', 'resistance (N, axle)',
+                                'air reserve (kPa)')):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend()
+    axes[3].set_xlabel("first axle's route distance (m)")
+    axes[0].set_title('4x4 over DDS on the demo route (bringup --vehicle)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, progress=print):
+    """Both parts (module docstring); returns the summary dict."""
+    from ..core.profiles import load_library
+    from ..core.route import load_route
+    from ..core.vehicle import load_vehicle
+    from ..core.vehicle_sim import compare
+    out = os.path.join(out_dir, 'vehicle')
+    os.makedirs(out, exist_ok=True)
+    library = load_library()
+    vehicle, route = load_vehicle(), load_route(library=library)
+    progress('vehicle: the demo route offline (passive, adaptive, preview) ...')
+    figures, runs = compare(vehicle, route, library)
+    m = figures['modes']
+    progress(f'  energy per km: passive {m["passive"]["energy_kj_per_km"]:.0f}, adaptive '
+             f'{m["adaptive"]["energy_kj_per_km"]:.0f}, adaptive + preview '
+             f'{m["preview"]["energy_kj_per_km"]:.0f} kJ/km; preview gain on the rear axle '
+             f'{figures["preview_gain"]["energy_kj"]:.1f} kJ '
+             f'({100 * figures["preview_gain"]["energy_fraction"]:.1f} %)')
+    domain = domain_id if domain_id is not None else int(os.environ.get('ROS_DOMAIN_ID', 0))
+    progress(f'vehicle: route time {start_s:g}-{end_s:g} s over DDS (bringup --vehicle, '
+             'simulated time) ...')
+    recorder = run_ros(out, domain, start_s, end_s, progress)
+    series = analyse(recorder, vehicle, route, library, start_s)
+    passive = passive_stretch(runs, series['route_time_s'], series['distance_m'])
+    plot(series, os.path.join(out, 'vehicle.png'))
+    summary = {'offline': figures,
+               'dds': {'route_time_s': [start_s, end_s],
+                       'distance_m': [series['distance_m'][0], series['distance_m'][-1]],
+                       'energy_kj_per_km_adaptive': series['energy_kj_per_km'],
+                       'energy_kj_per_km_passive_offline': passive,
+                       'bag': os.path.join(out, 'vehicle_bag'),
+                       'plot': os.path.join(out, 'vehicle.png')}}
+    with open(os.path.join(out, 'vehicle_summary.json'), 'w', encoding='utf-8') as stream:
+        json.dump(summary, stream, indent=1)
+    progress(f'  over DDS, {series["distance_m"][0]:.0f}-{series["distance_m"][-1]:.0f} m: '
+             f'{series["energy_kj_per_km"]:.0f} kJ/km adaptive (passive offline over the '
+             f'same stretch {passive:.0f} kJ/km); plot {out}/vehicle.png, bag '
+             f'{out}/vehicle_bag')
+    return summary
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--out', default='build/demo')
+    parser.add_argument('--start', type=float, default=START_S, metavar='S')
+    parser.add_argument('--end', type=float, default=END_S, metavar='S')
+    args = parser.parse_args(argv)
+    run_vehicle_demo(args.out, start_s=args.start, end_s=args.end)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
