@@ -3,8 +3,8 @@
 # `python -m tyre_soil_ros.tools.config_files`: edit the schema, not this file.
 #   ros2 run tyre_soil_ros vehicle_simulator --ros-args --params-file <share>/config/vehicle_simulator.yaml
 # Units: SI except pressures in kPa where the name says so.
-# Runs with its wheels' simulator nodes (/wheel_<id>/simulator) in one
-# process: `ros2 run tyre_soil_ros vehicle_simulator` (doc/vehicle_nodes.md).
+# Runs with its wheels' simulator nodes (/wheel_<id>/simulator) in
+# one process (doc/vehicle_nodes.md).
 vehicle_simulator:
   ros__parameters:
     executor: 'events'                      # events | single; read-only

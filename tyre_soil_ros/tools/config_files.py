@@ -27,8 +27,8 @@ NOTES = {
                   '(publish_clock: true).'],
     'controller': ['Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper '
                    '--actuation force`', '(doc/controller.md gives the run and its margins).'],
-    'vehicle_simulator': ['Runs with its wheels\' simulator nodes (/wheel_<id>/simulator) in one',
-                          'process: `ros2 run tyre_soil_ros vehicle_simulator` (doc/vehicle_nodes.md).'],
+    'vehicle_simulator': ['Runs with its wheels\' simulator nodes (/wheel_<id>/simulator) in',
+                          'one process (doc/vehicle_nodes.md).'],
     'vehicle_planner': ['Commands every wheel\'s command/tyre_pressure: run it instead of the',
                         'per-wheel planners or controllers (doc/vehicle_nodes.md).'],
     'planner': ['Safety limits (speed table, deflection, compaction, CTIS range) may only be',
