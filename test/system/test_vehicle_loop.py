@@ -42,15 +42,6 @@ speed_profile:
 CHANGE_M = 20.0
 
 
-@pytest.fixture
-def vehicle_domain():
-    """A domain of this run's range (TEST_DOMAIN_BASE/SPAN, up to 232: Fast DDS's
-    largest on Linux), by process id so parallel runs differ."""
-    base = int(os.environ.get('TEST_DOMAIN_BASE', '20'))
-    span = int(os.environ.get('TEST_DOMAIN_SPAN', '82'))
-    return min(base + (os.getpid() + 7) % span, 232)
-
-
 def _stamp(msg):
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
@@ -107,7 +98,7 @@ def _near(series, route_time_s, window_s, drive):
 
 
 def test_crawl_estimates_per_wheel_and_preview_starts_the_rear_early(
-        vehicle_domain, tmp_path):
+        domain_id, tmp_path):
     path = tmp_path / 'crawl_route.yaml'
     path.write_text(CRAWL_ROUTE)
     route = load_route(str(path), library=load_library())
@@ -116,7 +107,7 @@ def test_crawl_estimates_per_wheel_and_preview_starts_the_rear_early(
     start = route.time_at(CHANGE_M - 6.0)          # the front axle 6 m before the change
     t_front = route.time_at(CHANGE_M)              # the front axle reaches the loose sand
     t_rear = route.time_at(CHANGE_M + offset)      # the rear axle does, 5.9 s later
-    drive = Drive(vehicle_domain, tmp_path, str(path), start)
+    drive = Drive(domain_id, tmp_path, str(path), start)
     try:
         drive.run_until(t_rear - 0.3, timeout_s=240)
     finally:
@@ -149,12 +140,12 @@ def test_crawl_estimates_per_wheel_and_preview_starts_the_rear_early(
     assert previews and previews[0] < t_rear, (previews[:3], t_rear)
 
 
-def test_demo_route_speed_up_never_commands_below_the_speed_limit(vehicle_domain, tmp_path):
+def test_demo_route_speed_up_never_commands_below_the_speed_limit(domain_id, tmp_path):
     """From dense sand at 30 km/h onto the road and up to 60 km/h (demo route, 1450-1650 m):
     the highway setting's p_min must be commanded before the vehicle is at its speed."""
     route = load_route(route_file(), library=load_library())
     start, end = route.time_at(1450.0), route.time_at(1650.0)
-    drive = Drive(vehicle_domain, tmp_path, 'demo_route', start)
+    drive = Drive(domain_id, tmp_path, 'demo_route', start)
     try:
         drive.run_until(end, timeout_s=300)
     finally:
