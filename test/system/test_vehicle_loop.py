@@ -23,23 +23,12 @@ from tyre_soil_ros.core.mobility import admissible_interval, MobilityModel
 from tyre_soil_ros.core.profiles import load_library
 from tyre_soil_ros.core.route import load_route, route_file
 from tyre_soil_ros.core.vehicle import load_vehicle
+from tyre_soil_ros.tools.vehicle_demo import CRAWL_CHANGE_M as CHANGE_M, CRAWL_ROUTE
 
 pytestmark = pytest.mark.timeout(400)
 
 NS = 1_000_000_000
 WHEELS = ('fl', 'fr', 'rl', 'rr')
-CRAWL_ROUTE = """\
-name: crawl_route
-description: dense sand, then loose sand from 20 m, at 2 km/h (test)
-segments:
-  - {from_m: 0.0, to_m: 20.0, soil: paper_dense_sand}
-  - {from_m: 20.0, to_m: 80.0, soil: paper_loose_sand}
-speed_profile:
-  - {distance_m: 0.0, speed_kmh: 0.0}
-  - {distance_m: 1.0, speed_kmh: 2.0}
-  - {distance_m: 80.0, speed_kmh: 2.0}
-"""
-CHANGE_M = 20.0
 
 
 def _stamp(msg):

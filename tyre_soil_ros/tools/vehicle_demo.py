@@ -16,6 +16,10 @@ Two parts, written to ``OUT/vehicle/``:
    against the first axle's distance (``vehicle.png``), and the energy per km of that
    stretch against the passive drive's over the same stretch.
 
+3. With ``--preview-gain``: the crawl (``CRAWL_ROUTE``, 2 km/h from dense onto loose sand)
+   over DDS with and without preview: the rear axle's mean resistance and sinkage over its
+   first 10 m on the loose sand (the preview gain with the real estimators).
+
 Figures are printed and written to ``vehicle_summary.json``.
 """
 
@@ -47,8 +51,10 @@ def _topics():
             for t in topics]
 
 
-def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print):
-    """``bringup --vehicle`` over [start_s, end_s] of route time, recorded; the recorder."""
+def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print,
+            route='demo_route', preview=True, bag='vehicle_bag'):
+    """``bringup --vehicle`` over [start_s, end_s] of route time, recorded (to ``bag`` in
+    ``out_dir``, if given); the recorder."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
@@ -56,15 +62,15 @@ def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print):
     from ..recorder import Recorder
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    commands = vehicle_commands('feda_4x4', 'demo_route', sim_time=True,
-                                route_start_s=start_s)
+    commands = vehicle_commands('feda_4x4', route, sim_time=True, route_start_s=start_s,
+                                preview=preview)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     recorder = Recorder(_topics(), name='vehicle_recorder', context=context,
                         parameter_overrides=[Parameter('use_sim_time', value=True)])
     executor = EventsExecutor(context=context)
     executor.add_node(recorder)
-    loop = Loop(commands, env=env, log_dir=os.path.join(out_dir, 'logs'))
+    loop = Loop(commands, env=env, log_dir=os.path.join(out_dir, f'logs_{bag or "run"}'))
     duration = end_s - start_s
     try:
         loop.start()
@@ -85,7 +91,8 @@ def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print):
     finally:
         loop.stop()
         executor.shutdown()
-    recorder.write_mcap(os.path.join(out_dir, 'vehicle_bag'))
+    if bag:
+        recorder.write_mcap(os.path.join(out_dir, bag))
     recorder.destroy_node()
     rclpy.try_shutdown(context=context)
     return recorder
@@ -139,6 +146,63 @@ def analyse(recorder, vehicle, route, library, start_s):
     return out
 
 
+#: The crawl of the preview measurement over DDS: dense sand, loose sand from 20 m, 2 km/h
+#: (the rear axle reaches the change 5.9 s after the front: longer than the estimator
+#: takes to identify the new soil, doc/vehicle_nodes.md).
+CRAWL_ROUTE = """\
+name: crawl_route
+description: dense sand, then loose sand from 20 m, at 2 km/h
+segments:
+  - {from_m: 0.0, to_m: 20.0, soil: paper_dense_sand}
+  - {from_m: 20.0, to_m: 80.0, soil: paper_loose_sand}
+speed_profile:
+  - {distance_m: 0.0, speed_kmh: 0.0}
+  - {distance_m: 1.0, speed_kmh: 2.0}
+  - {distance_m: 80.0, speed_kmh: 2.0}
+"""
+CRAWL_CHANGE_M = 20.0
+#: The rear axle's first metres on the new soil over which the gain is measured.
+PREVIEW_WINDOW_M = 10.0
+
+
+def preview_gain_dds(out_dir, domain_id, progress=print):
+    """The crawl driven over DDS with and without preview: the rear axle's mean resistance
+    and sinkage (ground truth) over its first PREVIEW_WINDOW_M metres on the loose sand."""
+    from ..core.profiles import load_library
+    from ..core.route import load_route
+    from ..core.vehicle import load_vehicle
+    path = os.path.join(out_dir, 'crawl_route.yaml')
+    with open(path, 'w', encoding='utf-8') as stream:
+        stream.write(CRAWL_ROUTE)
+    library = load_library()
+    vehicle, route = load_vehicle(), load_route(path, library=library)
+    rear = vehicle.axles[-1]
+    start = route.time_at(CRAWL_CHANGE_M - 6.0)
+    end = route.time_at(CRAWL_CHANGE_M + rear.position_m + PREVIEW_WINDOW_M)
+    out = {}
+    for preview in (True, False):
+        progress(f'vehicle: the crawl over DDS, preview {"on" if preview else "off"} ...')
+        recorder = run_ros(out_dir, domain_id, start, end, progress, path, preview, None)
+        series = analyse(recorder, vehicle, route, library, start)
+        x = np.asarray(series['distance_m']) - rear.position_m
+        mask = (x >= CRAWL_CHANGE_M) & (x <= CRAWL_CHANGE_M + PREVIEW_WINDOW_M)
+        axle = series['axles'][rear.name]
+        out['preview' if preview else 'no_preview'] = {
+            'rear_mean_resistance_n': float(np.mean(np.asarray(axle['resistance_n'])[mask])),
+            'rear_mean_sinkage_mm': float(np.mean(np.asarray(axle['sinkage_mm'])[mask])),
+            'rear_mean_pressure_kpa': float(np.mean(np.asarray(axle['pressure_kpa'])[mask])),
+            'samples': int(mask.sum())}
+    on, off = out['preview'], out['no_preview']
+    out['gain_resistance_n'] = off['rear_mean_resistance_n'] - on['rear_mean_resistance_n']
+    out['gain_sinkage_mm'] = off['rear_mean_sinkage_mm'] - on['rear_mean_sinkage_mm']
+    out['window_m'] = PREVIEW_WINDOW_M
+    progress(f'  rear axle over its first {PREVIEW_WINDOW_M:g} m of loose sand: resistance '
+             f'{off["rear_mean_resistance_n"]:.0f} -> {on["rear_mean_resistance_n"]:.0f} N, '
+             f'sinkage {off["rear_mean_sinkage_mm"]:.1f} -> {on["rear_mean_sinkage_mm"]:.1f} '
+             'mm (preview off -> on)')
+    return out
+
+
 def passive_stretch(runs, route_times, distance_m):
     """The offline passive drive's energy per km over the same stretch (route times)."""
     r = runs['passive']
@@ -174,8 +238,10 @@ def plot(series, path):
     plt.close(fig)
 
 
-def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, progress=print):
-    """Both parts (module docstring); returns the summary dict."""
+def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, progress=print,
+                     preview_gain=False):
+    """Both parts (module docstring), and with ``preview_gain`` the crawl's preview gain
+    over DDS (:func:`preview_gain_dds`); returns the summary dict."""
     from ..core.profiles import load_library
     from ..core.route import load_route
     from ..core.vehicle import load_vehicle
@@ -206,6 +272,8 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
                        'energy_kj_per_km_passive_offline': passive,
                        'bag': os.path.join(out, 'vehicle_bag'),
                        'plot': os.path.join(out, 'vehicle.png')}}
+    if preview_gain:
+        summary['dds_preview_gain'] = preview_gain_dds(out, domain, progress)
     with open(os.path.join(out, 'vehicle_summary.json'), 'w', encoding='utf-8') as stream:
         json.dump(summary, stream, indent=1)
     progress(f'  over DDS, {series["distance_m"][0]:.0f}-{series["distance_m"][-1]:.0f} m: '
@@ -220,8 +288,11 @@ def main(argv=None):
     parser.add_argument('--out', default='build/demo')
     parser.add_argument('--start', type=float, default=START_S, metavar='S')
     parser.add_argument('--end', type=float, default=END_S, metavar='S')
+    parser.add_argument('--preview-gain', action='store_true',
+                        help='also drive the crawl over DDS with and without preview')
     args = parser.parse_args(argv)
-    run_vehicle_demo(args.out, start_s=args.start, end_s=args.end)
+    run_vehicle_demo(args.out, start_s=args.start, end_s=args.end,
+                     preview_gain=args.preview_gain)
     return 0
 
 
