@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter
 from . import conversions as conv
 from . import interfaces as itf
 from .core.profiles import LOOP_SOIL
+from .core.vehicle_sim import passive_pressures
 from .loop.vehicle_simulator import VehicleSimulatorLoop, WallLock
 from .ros_params import ParameterSet
 from .schemas.vehicle_simulator import load_vehicle_and_route, SCHEMA, wheel_parameters
@@ -43,11 +44,14 @@ class VehicleSimulatorNode(Node):
         self.params = ParameterSet(self, SCHEMA)
         v = self.params.values
         vehicle, route = load_vehicle_and_route(v)
+        # Every tyre starts at the rated pressure of its static load: the offline drive's
+        # passive pressures (core/vehicle_sim.py), so the runs start alike.
+        start = passive_pressures(vehicle)
         self.wheel_nodes = {}
         try:
             for i, wheel in enumerate(vehicle.wheels):
                 overrides = [Parameter(k, value=x) for k, x in
-                             wheel_parameters(v, i, CONSTRUCTION_SOIL).items()]
+                             wheel_parameters(v, i, CONSTRUCTION_SOIL, start[wheel]).items()]
                 self.wheel_nodes[wheel] = SimulatorNode(
                     namespace=wheel_namespace(wheel), parameter_overrides=overrides,
                     context=self.context)

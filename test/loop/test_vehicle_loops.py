@@ -185,3 +185,29 @@ def test_the_first_axle_records_the_soil_by_distance_and_the_rear_previews_it():
     out = loop.decide(0)
     rear = out.decision.groups['rear']
     assert rear.preview and rear.setpoint_kpa < 276.0
+
+
+def test_a_rear_wheel_past_a_mapped_change_is_decided_on_the_map_until_it_estimates():
+    loop, _ = _planner()
+    lib = load_library()
+    width = loop.vehicle.tyre.width_m
+    dense, loose = lib['paper_dense_sand'], lib['paper_loose_sand']
+
+    def estimate(w, soil, stamp):
+        loop.on_bekker(w, 'k', soil.modulus(width), True, stamp)
+        loop.on_bekker(w, 'n', soil.n, True, stamp)
+    loop.on_distance(10.0, 0)
+    for w in loop.vehicle.wheels:
+        estimate(w, dense, 1)
+    loop.on_distance(20.0, 0)                   # the front's loose-sand estimate at 20 m
+    for w in ('fl', 'fr'):
+        estimate(w, loose, 2)
+    loop.on_distance(22.0, 0)                   # the rear at 18.7 m: before the change
+    assert loop.soil_for_decision('rl').n == pytest.approx(dense.n)
+    loop.on_distance(24.0, 0)                   # the rear at 20.7 m: past it, no estimate
+    assert loop.soil_for_decision('rl').n == pytest.approx(loose.n)
+    estimate('rl', dense, 3)                    # its own estimate made here wins again
+    assert loop.soil_for_decision('rl').n == pytest.approx(dense.n)
+    loop.configure({'preview': False})
+    estimate('rr', dense, 4)
+    assert loop.soil_for_decision('rr').n == pytest.approx(dense.n)

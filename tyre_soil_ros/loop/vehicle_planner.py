@@ -7,8 +7,10 @@ for the vehicle: its speed, the first axle's route distance and the air reserve)
 VehiclePlanner` (doc/vehicle.md: per-channel optimum within every wheel's limits, preview,
 compressor budget, speed advisory). The first axle's soil estimates are recorded by route
 distance in a :class:`~tyre_soil_ros.core.vehicle_planner.SoilMap` as they arrive, so the
-rear channels can preview them. Stamps are integer ns of the node clock; nothing here reads
-a clock.
+rear channels can preview them; and a rear wheel that has passed a change the map holds
+before its own estimator has identified the new soil is decided on the map's soil there
+(:meth:`VehiclePlannerLoop.soil_for_decision`). Stamps are integer ns of the node clock;
+nothing here reads a clock.
 
 Inputs that are missing or stale: no decision is published until every wheel's pressure
 has been measured (a setpoint needs a pressure to start from, as the single-wheel planner);
@@ -69,6 +71,9 @@ class VehiclePlannerLoop:
         self.pressure = {w: None for w in wheels}        # (kPa, stamp)
         self.load = {w: None for w in wheels}            # (N, stamp)
         self.bekker = {w: {'k': None, 'n': None} for w in wheels}
+        #: wheel -> its route position (m) when its current k, n pair was completed.
+        self.estimated_at = {w: None for w in wheels}
+        self.offsets = {w: vehicle.offset_m(w) for w in wheels}
         self.speed = self.distance = self.reserve = None  # (value, stamp)
         self.rejections = {r: 0 for r in REASONS}
         self.last_rejection = ''
@@ -114,9 +119,11 @@ class VehiclePlannerLoop:
         b[key] = (value, stamp_ns)
         # The estimator publishes k and n of one sample with the same stamp: record the pair
         # once it is complete (a new k with the previous n is no soil anyone estimated).
-        if (wheel in self.front and self.distance is not None and b['k'] is not None
-                and b['n'] is not None and b['k'][1] == b['n'][1]):
-            self.soil_map.record(self.distance[0], self.soil(wheel))
+        complete = b['k'] is not None and b['n'] is not None and b['k'][1] == b['n'][1]
+        if complete and self.distance is not None:
+            self.estimated_at[wheel] = self.distance[0] - self.offsets[wheel]
+            if wheel in self.front:
+                self.soil_map.record(self.distance[0], self.soil(wheel))
 
     def on_speed(self, mps, stamp_ns):
         """vehicle/speed (m/s)."""
@@ -141,6 +148,25 @@ class VehiclePlannerLoop:
             return None
         return bekker_soil(b['k'][0], b['n'][0], self.template)
 
+    def soil_for_decision(self, wheel):
+        """The soil a wheel is decided on: its own estimate, unless the preview map holds a
+        soil change between where that estimate was made and where the wheel is now. Then
+        its estimate is of the soil behind it, and the map's soil at its position (what the
+        first axle estimated there) is used until the wheel's own estimate of the new soil
+        arrives (with preview only)."""
+        own = self.soil(wheel)
+        since = self.estimated_at[wheel]
+        if (not self.values['preview'] or wheel in self.front or self.distance is None
+                or since is None):
+            return own
+        here = self.distance[0] - self.offsets[wheel]
+        change = self.soil_map.next_change(since)
+        if change is None or change[0] > here:
+            return own
+        # Beyond what the map covers (the first axle's last estimate was made behind this
+        # wheel's position): its last soil.
+        return self.soil_map.soil_at(min(here, self.soil_map.covered_m)) or own
+
     # -- the decision ---------------------------------------------------------------------
     def _fresh(self, item, now_ns):
         return item is not None and now_ns - item[1] <= self.values['speed_timeout_s'] * NS
@@ -161,7 +187,7 @@ class VehiclePlannerLoop:
         try:
             decision = self.planner.decide(
                 speed, {w: p[0] for w, p in self.pressure.items()},
-                {w: self.soil(w) for w in self.vehicle.wheels}, loads, distance,
+                {w: self.soil_for_decision(w) for w in self.vehicle.wheels}, loads, distance,
                 self.soil_map, reserve)
         except ParameterError as exc:
             self.rejected('decision', 'decision_failed', str(exc))

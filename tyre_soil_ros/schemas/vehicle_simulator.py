@@ -76,11 +76,13 @@ def load_vehicle_and_route(values):
     return vehicle, route
 
 
-def wheel_parameters(values, index, soil):
-    """The parameters of wheel ``index``'s simulator node on ``soil``: paused (the vehicle
-    steps it), no actuation of its own (the vehicle's CTIS moves its pressure), a constant
-    load and speed (the vehicle sets both every batch), the vehicle's rates and time."""
+def wheel_parameters(values, index, soil, pressure_kpa=276.0):
+    """The parameters of wheel ``index``'s simulator node on ``soil`` at ``pressure_kpa``
+    (its start): paused (the vehicle steps it), no actuation of its own (the vehicle's CTIS
+    moves its pressure), a constant load and speed (the vehicle sets both every batch), the
+    vehicle's rates and time."""
     out = {'plant': values['plant'], 'actuation': 'none', 'paused': True,
+           'nominal_pressure_kpa': float(pressure_kpa),
            'load_scenario': 'constant', 'speed_scenario': 'constant',
            'soil_profile': soil, 'internal_step_s': values['internal_step_s'],
            'update_period_s': 0.1, 'publish_clock': values['publish_clock'],
