@@ -203,9 +203,9 @@ def preview_gain_dds(out_dir, domain_id, progress=print):
     return out
 
 
-def passive_stretch(runs, route_times, distance_m):
-    """The offline passive drive's energy per km over the same stretch (route times)."""
-    r = runs['passive']
+def offline_stretch(runs, route_times, distance_m, mode='passive'):
+    """An offline drive's energy per km over the same stretch (route times)."""
+    r = runs[mode]
     mask = (r.time_s >= route_times[0]) & (r.time_s <= route_times[-1])
     dt = np.diff(r.time_s, prepend=r.time_s[0])
     energy = sum(float(np.sum((r.resistance_n[w] * r.speed_mps * dt)[mask]))
@@ -263,13 +263,14 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
              'simulated time) ...')
     recorder = run_ros(out, domain, start_s, end_s, progress)
     series = analyse(recorder, vehicle, route, library, start_s)
-    passive = passive_stretch(runs, series['route_time_s'], series['distance_m'])
+    offline = {mode: offline_stretch(runs, series['route_time_s'], series['distance_m'], mode)
+               for mode in runs}
     plot(series, os.path.join(out, 'vehicle.png'))
     summary = {'offline': figures,
                'dds': {'route_time_s': [start_s, end_s],
                        'distance_m': [series['distance_m'][0], series['distance_m'][-1]],
                        'energy_kj_per_km_adaptive': series['energy_kj_per_km'],
-                       'energy_kj_per_km_passive_offline': passive,
+                       'energy_kj_per_km_offline_same_stretch': offline,
                        'bag': os.path.join(out, 'vehicle_bag'),
                        'plot': os.path.join(out, 'vehicle.png')}}
     if preview_gain:
@@ -277,9 +278,9 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
     with open(os.path.join(out, 'vehicle_summary.json'), 'w', encoding='utf-8') as stream:
         json.dump(summary, stream, indent=1)
     progress(f'  over DDS, {series["distance_m"][0]:.0f}-{series["distance_m"][-1]:.0f} m: '
-             f'{series["energy_kj_per_km"]:.0f} kJ/km adaptive (passive offline over the '
-             f'same stretch {passive:.0f} kJ/km); plot {out}/vehicle.png, bag '
-             f'{out}/vehicle_bag')
+             f'{series["energy_kj_per_km"]:.0f} kJ/km adaptive with preview; offline over the '
+             'same stretch: ' + ', '.join(f'{m} {e:.0f}' for m, e in offline.items())
+             + f' kJ/km; plot {out}/vehicle.png, bag {out}/vehicle_bag')
     return summary
 
 
