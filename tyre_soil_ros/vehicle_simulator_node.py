@@ -26,7 +26,9 @@ from .core.profiles import LOOP_SOIL
 from .core.vehicle_sim import passive_pressures
 from .loop.vehicle_simulator import VehicleSimulatorLoop, WallLock
 from .ros_params import ParameterSet
-from .schemas.vehicle_simulator import load_vehicle_and_route, SCHEMA, wheel_parameters
+from .core.profiles import load_library
+from .schemas.vehicle_simulator import (load_vehicle_and_route, SCHEMA, substitutes,
+                                        wheel_parameters)
 from .simulator_node import SimulatorNode
 from .vehicle_host import wheel_namespace
 
@@ -44,6 +46,7 @@ class VehicleSimulatorNode(Node):
         self.params = ParameterSet(self, SCHEMA)
         v = self.params.values
         vehicle, route = load_vehicle_and_route(v)
+        plant_soils = substitutes(v, load_library())
         # Every tyre starts at the rated pressure of its static load: the offline drive's
         # passive pressures (core/vehicle_sim.py), so the runs start alike.
         start = passive_pressures(vehicle)
@@ -57,7 +60,7 @@ class VehicleSimulatorNode(Node):
                     context=self.context)
             self.loop = VehicleSimulatorLoop(
                 vehicle, route, {w: n.loop for w, n in self.wheel_nodes.items()},
-                v['route_start_s'])
+                v['route_start_s'], plant_soils)
             self.loop.settle()
             for wheel, soil in self.loop.soils_now().items():
                 self._set_soil(wheel, soil)

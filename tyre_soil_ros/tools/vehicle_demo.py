@@ -105,7 +105,10 @@ def _t(msg):
 def analyse(recorder, vehicle, route, library, start_s):
     """Per-axle series against the first axle's distance, and the stretch's energy."""
     from ..core.mobility import MobilityModel
+    from ..schemas.vehicle_simulator import DEFAULT_SUBSTITUTES, substitutes
     model = MobilityModel()
+    # The soil each wheel's plant ran on (the route's, or its substitute).
+    plant_soil = substitutes({'plant_soil_substitutes': DEFAULT_SUBSTITUTES}, library)
     dist = [m for _, m in recorder.decoded('vehicle/distance')]
     states = [m for _, m in recorder.decoded('vehicle/wheel_states')]
     reserve = [m for _, m in recorder.decoded('vehicle/compressor/reserve')]
@@ -130,9 +133,10 @@ def analyse(recorder, vehicle, route, library, start_s):
             load = np.interp(t_d, t_s, [m.effort[i] for m in states])
             truth = [m for _, m in recorder.decoded(f'/wheel_{w}/ground_truth/sinkage')]
             z = np.interp(t_d, [_t(m) for m in truth], [m.vector.x for m in truth])
-            r = np.array([float(model.curve(library[route.soil_at(x - axle.position_m)], f,
+            soils = [route.soil_at(x - axle.position_m) for x in d]
+            r = np.array([float(model.curve(library[plant_soil.get(s, s)], f,
                                             pk)['total_resistance_N'][0])
-                          for x, f, pk in zip(d, load, p)])
+                          for s, f, pk in zip(soils, load, p)])
             pressure += p / len(axle.wheels)
             sinkage += z / len(axle.wheels)
             resistance += r
