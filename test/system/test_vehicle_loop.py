@@ -172,3 +172,49 @@ def test_vehicle_launch_file_is_valid_python():
     path = os.path.join(REPO, 'launch', 'vehicle.launch.py')
     with open(path, encoding='utf-8') as stream:
         compile(stream.read(), path, 'exec')
+
+
+def test_a_host_of_four_estimators_stops_on_two_sigints_with_0(domain_id, tmp_path):
+    """vehicle_host: every wheel's node in its namespace, Ctrl-C twice 50 ms apart (as
+    ros2 launch delivers it) ends the process with 0."""
+    import signal
+    import time
+    log = tmp_path / 'host.log'
+    proc = NodeProcess('vehicle_host', ['--role', 'estimator', '--wheels', 'fl,fr,rl,rr'],
+                       domain_id=domain_id, log_path=str(log))
+    with Peer(domain_id) as peer:
+        proc.start()
+        try:
+            want = {(f'/wheel_{w}', 'estimator') for w in WHEELS}
+            ok = peer.spin_until(lambda: want <= {(ns, n) for n, ns in
+                                                  peer.node.get_node_names_and_namespaces()},
+                                 60.0)
+            assert ok, log.read_text()[-2000:]
+            os.killpg(proc.proc.pid, signal.SIGINT)
+            time.sleep(0.05)
+            try:
+                os.killpg(proc.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+            code = proc.proc.wait(30)
+        finally:
+            proc.stop()
+    assert code == 0, log.read_text()[-2000:]
+
+
+def test_a_bad_vehicle_file_stops_the_vehicle_simulator_naming_file_and_key(domain_id,
+                                                                            tmp_path):
+    bad = tmp_path / 'truck.yaml'
+    bad.write_text('name: truck\naxles:\n  - {name: front, position_m: 0.0, wheels: [fl, fr], '
+                   'static_load_n: 20000.0}\n  - {name: rear, position_m: -3.0, wheels: [rl, '
+                   'rr], static_load_n: 20000.0}\n')
+    log = tmp_path / 'sim.log'
+    proc = NodeProcess('vehicle_simulator', ['--ros-args', '-p', f'vehicle_file:={bad}'],
+                       domain_id=domain_id, log_path=str(log)).start()
+    try:
+        code = proc.proc.wait(60)
+    finally:
+        proc.stop()
+    out = log.read_text()
+    assert code == 1, out[-2000:]
+    assert 'FATAL' in out and str(bad) in out and 'position_m' in out, out[-2000:]
