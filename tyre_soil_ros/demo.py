@@ -16,6 +16,10 @@
    the controller's loop latency. A plot (``OUT/closed_loop.png``), ``OUT/summary.json`` and
    one rosbag2 MCAP per run (``OUT/bag_passive``, ``OUT/bag_paper``, ``OUT/bag_optimal``)
    that ros2 bag, PlotJuggler and Foxglove open.
+4. The vehicle (``tools/vehicle_demo.py``, doc/vehicle.md): the 4x4 on the demo route,
+   offline (energy per km passive, adaptive, adaptive with preview) and a stretch of it over
+   DDS (``bringup --vehicle``), with its plot and bag, and the preview gain over DDS, into
+   ``OUT/vehicle``.
 """
 
 from collections import Counter
@@ -33,6 +37,7 @@ from .core.params import TYRES
 from .core.profiles import load_library
 from .tools import demo_analysis as da
 from .tools import figures
+from .tools.vehicle_demo import run_vehicle_demo
 
 RUNS = da.RUNS
 RECORDED = (itf.TRUTH_STATE, itf.TRUTH_SINKAGE, itf.TRUTH_DEFLECTION, itf.TRUTH_STIFFNESS,
@@ -303,7 +308,7 @@ def run(args):
     """Entry point of ``tyre-soil demo``."""
     out = args.out
     os.makedirs(out, exist_ok=True)
-    steps = len(RUNS) + 1
+    steps = len(RUNS) + 2
     print(f'1/{steps} offline figures (paper reproduction) ...', flush=True)
     figures.write_everything(os.path.join(out, 'figures'), load_library(args.profiles),
                              TYRES[args.tyre])
@@ -327,4 +332,9 @@ def run(args):
     logs = ', '.join(f'{out}/truth_{label}.csv' for label in RUNS)
     print(f'\nwrote {out}/closed_loop.png, {out}/summary.json, {bags} (rosbag2 MCAP), {logs} '
           f'(plant-rate truth), {out}/figures/')
+    # The vehicle: the 4x4 on the demo route, offline and over DDS, and the preview gain
+    # (tools/vehicle_demo.py, doc/vehicle.md), into OUT/vehicle.
+    print(f'{steps}/{steps} the vehicle on its route ...', flush=True)
+    run_vehicle_demo(out, domain_id=domain, preview_gain=True,
+                     progress=lambda text: print(text, flush=True))
     return 0
