@@ -13,8 +13,9 @@ JSON line with every batch mean (the caller takes the smallest: the least distur
 Layers: ``filter`` (SoilStiffnessEKF.predict + two updates), ``front`` (EstimatorFrontEnd:
 stamp checks, input histories, lag history, outputs), ``node`` (the EstimatorNode's
 subscription callbacks called directly with ready messages, publishing to a matched
-subscriber in another context; ``--rate``: its publish_rate_hz, when the tree has it). Not
-included: rclpy's executor (take, deserialise), measured all-in by the loop runs.
+subscriber in another context; ``--rate``: its publish_rate_hz, when the tree has it; a raw
+subscription's callback gets the serialized message, as rclpy hands it). Not included:
+rclpy's executor (take, deserialise), measured all-in by the loop runs.
 """
 
 import argparse
@@ -87,6 +88,7 @@ def front_layer(samples, batch, _rate):
 def node_layer(samples, batch, rate):
     import rclpy
     from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
     from tyre_soil_ros import conversions as conv
     from tyre_soil_ros import interfaces as itf
     from tyre_soil_ros.estimator_node import EstimatorNode
@@ -109,14 +111,20 @@ def node_layer(samples, batch, rate):
             time.monotonic() < deadline:
         time.sleep(0.05)
     callbacks = {s.topic_name.lstrip('/'): s.callback for s in node.subscriptions}
+    # A raw subscription's callback gets what rclpy hands it: the serialized message.
+    raw = {s.topic_name.lstrip('/') for s in node.subscriptions if getattr(s, 'raw', False)}
     now = [100 * NS]
     node.front._clock = lambda: now[0]      # the node clock follows the stream's stamps
     msgs = []
     for k, s in enumerate(samples):
         stamp = conv.ns_to_stamp(100 * NS + k * 1_000_000)
-        msgs.append((conv.make_force(stamp, 'wheel', s[2]), conv.make_force(stamp, 'wheel', 0.0),
-                     conv.make_joint_state(stamp, ['wheel'], s[0][:1], s[0][1:]),
-                     conv.make_joint_state(stamp, ['tyre_deflection'], s[1][:1], s[1][1:])))
+        msgs.append(tuple(
+            serialize_message(m) if topic.name in raw else m for topic, m in (
+                (itf.LOAD_SENSOR, conv.make_force(stamp, 'wheel', s[2])),
+                (itf.ACTUATOR_FORCE_SENSOR, conv.make_force(stamp, 'wheel', 0.0)),
+                (itf.WHEEL_SENSOR, conv.make_joint_state(stamp, ['wheel'], s[0][:1], s[0][1:])),
+                (itf.DEFLECTION_SENSOR, conv.make_joint_state(stamp, ['tyre_deflection'],
+                                                              s[1][:1], s[1][1:])))))
     load, force = callbacks[itf.LOAD_SENSOR.name], callbacks[itf.ACTUATOR_FORCE_SENSOR.name]
     wheel, defl = callbacks[itf.WHEEL_SENSOR.name], callbacks[itf.DEFLECTION_SENSOR.name]
 
@@ -135,20 +143,119 @@ def node_layer(samples, batch, rate):
     return out
 
 
-LAYERS = {'filter': filter_layer, 'front': front_layer, 'node': node_layer}
+def feed(n, domain):
+    """The feeder process of the all-in layer: n stamps of the stream at 1 kHz (wheel,
+    deflection, load, actuator force, stamped with the system clock as the simulator stamps
+    them) once the estimator's subscription is matched; prints how many were sent."""
+    import rclpy
+    from tyre_soil_ros import conversions as conv
+    from tyre_soil_ros import interfaces as itf
+    rclpy.init(domain_id=domain)
+    node = rclpy.create_node('cost_feeder')
+    topics = (itf.WHEEL_SENSOR, itf.DEFLECTION_SENSOR, itf.LOAD_SENSOR,
+              itf.ACTUATOR_FORCE_SENSOR)
+    pubs = [itf.publisher(node, t) for t in topics]
+    deadline = time.monotonic() + 20.0
+    while any(p.get_subscription_count() < 1 for p in pubs) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    samples = stream(n)
+    stamp = conv.ns_to_stamp(0)
+    msgs = (conv.make_joint_state(stamp, ['wheel'], [0.0], [0.0]),
+            conv.make_joint_state(stamp, ['tyre_deflection'], [0.0], [0.0]),
+            conv.make_force(stamp, 'wheel', 0.0), conv.make_force(stamp, 'wheel', 0.0))
+    t0 = time.monotonic()
+    for k, s in enumerate(samples):
+        delay = t0 + k * 1e-3 - time.monotonic()
+        if delay > 0.0:
+            time.sleep(delay)
+        stamp = conv.ns_to_stamp(time.time_ns())
+        for msg in msgs:
+            msg.header.stamp = stamp
+        msgs[0].position, msgs[0].velocity = s[0][:1], s[0][1:]
+        msgs[1].position, msgs[1].velocity = s[1][:1], s[1][1:]
+        msgs[2].wrench.force.z = s[2]
+        for pub, msg in zip(pubs, msgs):
+            pub.publish(msg)
+    time.sleep(0.3)
+    print(json.dumps({'sent': n, 'seconds': time.monotonic() - t0}))
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def allin_layer(samples, batch, rate):
+    """The node spun by its own executor (node_main.spin), fed over DDS by a feeder process
+    at 1 kHz: this process's CPU (every thread: DDS, executor, callbacks) per stamp taken,
+    and the share of the position measurements taken."""
+    import subprocess
+    import sys
+    import threading
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+    from tyre_soil_ros import node_main
+    from tyre_soil_ros.estimator_node import EstimatorNode
+    from tyre_soil_ros.schemas.estimator import SCHEMA
+    domain = int(os.environ.get('ROS_DOMAIN_ID', '0'))
+    rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    names = {p.name for p in SCHEMA}
+    over = [Parameter('publish_rate_hz', value=float(rate))] if (
+        rate and 'publish_rate_hz' in names) else []
+    node = EstimatorNode(parameter_overrides=over)
+    n = len(samples)
+    feeder = subprocess.Popen([sys.executable, os.path.abspath(__file__), 'feed', '--stamps',
+                               str(n), '--domain', str(domain)], stdout=subprocess.PIPE,
+                              text=True)
+    stop, marks = [], []
+    front = node.front
+
+    def watch():
+        # CPU from the first 10 % of the stream to the end (discovery and warm-up excluded).
+        while front.received['wheel'] < n // 10 and feeder.poll() is None:
+            time.sleep(0.01)
+        marks.append((sum(os.times()[:2]), front.received['wheel']
+                      + front.received['deflection']))
+        feeder.wait()
+        marks.append((sum(os.times()[:2]), front.received['wheel']
+                      + front.received['deflection']))
+        stop.append(True)
+    threading.Thread(target=watch, daemon=True).start()
+    kind = node.get_parameter('executor').value if node.has_parameter('executor') else 'single'
+    node_main.spin(node, kind, stop)
+    out = json.loads(feeder.stdout.read().strip().splitlines()[-1])
+    node.destroy_node()
+    rclpy.try_shutdown()
+    (c0, m0), (c1, m1) = marks
+    taken = m1 - m0
+    return [1e6 * (c1 - c0) / max(taken / 2, 1)], {
+        'processed': taken / (2 * out['sent'] * 0.9), 'executor': kind}
+
+
+LAYERS = {'filter': filter_layer, 'front': front_layer, 'node': node_layer,
+          'allin': allin_layer}
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('layer', choices=sorted(LAYERS))
+    parser.add_argument('layer', choices=sorted(LAYERS) + ['feed'])
+    parser.add_argument('--domain', type=int, default=0, help='feed: ROS domain')
     parser.add_argument('--stamps', type=int, default=1000, help='stamps per batch')
     parser.add_argument('--batches', type=int, default=5)
     parser.add_argument('--rate', type=float, default=0.0, help='node publish_rate_hz')
     args = parser.parse_args(argv)
+    if args.layer == 'feed':
+        return feed(args.stamps, args.domain)
+    if args.layer == 'allin':
+        # One run of the whole stream (its first tenth is the warm-up).
+        means, extra = allin_layer(stream(args.stamps * args.batches), 0, args.rate)
+        print(json.dumps({'layer': args.layer, 'rate_hz': args.rate, 'us_per_stamp': means,
+                          **extra}))
+        return None
     # One batch of warm-up (caches, the first discretisations), not reported.
     samples = stream(args.stamps * (args.batches + 1))
     means = LAYERS[args.layer](samples, args.stamps, args.rate)[1:]
     print(json.dumps({'layer': args.layer, 'rate_hz': args.rate, 'us_per_stamp': means}))
+    return None
 
 
 if __name__ == '__main__':

@@ -3,14 +3,24 @@
 Every ``read_*`` function returns plain numbers or raises :class:`MessageError` whose
 ``reason`` is a short, stable key (for rejection counters, e.g. ``'non_finite'``) and whose
 message says what was wrong. Every ``make_*`` function builds a stamped message.
+
+The ``cdr_*`` functions read the sensor messages the estimator takes at the measurement rate
+straight from their serialized form (a raw subscription: rclpy hands over the CDR bytes and
+builds no Python message, which halves the cost of a message; bench/estimator_cost.py). They
+read only the common, well-formed case and return None for anything else (another encoding,
+unexpected lengths or names, a non-finite value), which the caller then deserializes in full
+(:func:`deserialize`) and reads with the ``read_*`` function, so every rejection keeps its
+reason.
 """
 
 import math
+import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped, Vector3Stamped, WrenchStamped
 import numpy as np
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 
 from .core.stamps import stamp_problem
@@ -50,6 +60,77 @@ def _finite(value, what):
     if not math.isfinite(value):
         raise MessageError('non_finite', f'{what} is {value}')
     return value
+
+
+# -- serialized messages (CDR) --------------------------------------------------------------
+#: The encapsulation header of plain little-endian CDR (XCDR1), what Fast DDS and Cyclone DDS
+#: use for ROS 2 messages; the offsets below count from the end of this 4-byte header (OMG DDS
+#: XTypes 1.3, 7.4.3.4: primitives aligned to their size there, strings as uint32 length
+#: with the terminating NUL, sequences as uint32 count then elements).
+_CDR_LE = b'\x00\x01'
+_HEADER = struct.Struct('<iII')         # stamp.sec, stamp.nanosec, frame_id length
+_U32 = struct.Struct('<I')
+_F64 = struct.Struct('<d')
+_WRENCH = struct.Struct('<6d')
+
+
+def deserialize(data, msg_type):
+    """The message of type ``msg_type`` from its serialized bytes (rclpy's deserializer)."""
+    return deserialize_message(data, msg_type)
+
+
+def _cdr_stamp_end(data):
+    """(stamp ns, offset after the header's frame_id) of a serialized stamped message."""
+    sec, nanosec, length = _HEADER.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec, 16 + length
+
+
+def cdr_joint(data, name):
+    """(stamp ns, [position] or [position, velocity]) of a serialized one-joint JointState
+    named ``name`` (bytes) with one position and at most one velocity, all finite; None for
+    any other message (then :func:`deserialize` and :func:`read_joint_state` say why)."""
+    try:
+        if data[:2] != _CDR_LE:
+            return None
+        stamp, o = _cdr_stamp_end(data)
+        o += -o & 3
+        if _U32.unpack_from(data, o)[0] != 1:                      # one name
+            return None
+        length = _U32.unpack_from(data, o + 4)[0]
+        if data[o + 8:o + 7 + length] != name:
+            return None
+        o += 8 + length
+        o += -o & 3
+        if _U32.unpack_from(data, o)[0] != 1:                      # one position
+            return None
+        o += 4
+        o += -(o - 4) & 7                                          # doubles: 8 from the body
+        z = [_F64.unpack_from(data, o)[0]]
+        o += 8
+        count = _U32.unpack_from(data, o)[0]                       # velocities: 0 or 1
+        if count == 1:
+            o += 4
+            o += -(o - 4) & 7
+            z.append(_F64.unpack_from(data, o)[0])
+        elif count:
+            return None
+    except struct.error:
+        return None
+    return (stamp, z) if all(map(math.isfinite, z)) else None
+
+
+def cdr_force(data):
+    """(stamp ns, force.z) of a serialized WrenchStamped whose six components are finite;
+    None for any other (then :func:`deserialize` and :func:`read_force` say why)."""
+    try:
+        if data[:2] != _CDR_LE:
+            return None
+        stamp, o = _cdr_stamp_end(data)
+        o += -(o - 4) & 7
+        wrench = _WRENCH.unpack_from(data, o)
+    except struct.error:
+        return None
+    return (stamp, wrench[2]) if all(map(math.isfinite, wrench)) else None
 
 
 # -- scalars with uncertainty (Vector3Stamped: x value, y sigma) ----------------------------

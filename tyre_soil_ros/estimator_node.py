@@ -36,6 +36,8 @@ class EstimatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('estimator', **kwargs)
+        self._ros_time_active = self.get_clock().ros_time_is_active
+        self.add_post_set_parameters_callback(self._on_time_source)
         self.params = ParameterSet(self, SCHEMA, bind=False)
         v = self.params.values
         self.library = load_library([v['soil_profile_file']] if v['soil_profile_file']
@@ -43,6 +45,7 @@ class EstimatorNode(Node):
         self.params.bind(lambda values: check_values(values, self.library), self._on_change)
         self.front = EstimatorFrontEnd(v, self.library, self.now_ns)
         self._frame = v['frame_id']
+        self._names = {sensor: names[0].encode() for sensor, names in POSITION_SENSORS.items()}
         self._pub = {name: itf.publisher(self, topic) for name, topic in (
             ('sinkage', itf.ESTIMATE_SINKAGE), ('deflection', itf.ESTIMATE_DEFLECTION),
             ('stiffness', itf.ESTIMATE_STIFFNESS), ('state', itf.ESTIMATE_STATE),
@@ -59,15 +62,17 @@ class EstimatorNode(Node):
         for msg in self._msg.values():
             msg.header.frame_id = self._frame
         front = self.front
+        # The measurement-rate streams arrive serialized (raw): read from their bytes
+        # (conversions.cdr_*), half the cost of a built message (doc/benchmarks.md).
         for sensor, topic in (('wheel', itf.WHEEL_SENSOR),
                               ('deflection', itf.DEFLECTION_SENSOR)):
-            itf.subscription(self, topic, partial(self._on_position, sensor))
-        itf.subscription(self, itf.LOAD_SENSOR,
-                         lambda m: self._offer(front.on_load, conv.read_force, m))
+            itf.subscription(self, topic, partial(self._on_position, sensor), raw=True)
+        itf.subscription(self, itf.LOAD_SENSOR, partial(self._on_force_data, front.on_load),
+                         raw=True)
         itf.subscription(self, itf.PRESSURE_SENSOR,
                          lambda m: self._offer(front.on_pressure, conv.read_pressure, m))
-        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR, lambda m: self._offer(
-            partial(front.on_force, 'actuator_force'), conv.read_force, m))
+        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR, partial(
+            self._on_force_data, partial(front.on_force, 'actuator_force')), raw=True)
         # The command topic only while it is the force input: a subscriber there would make
         # the controller take the estimator for the plant (it waits for a matched one).
         self._command_sub = None
@@ -82,8 +87,18 @@ class EstimatorNode(Node):
             f'chi2 {v["gate_chi2"]:g}')
 
     def now_ns(self):
-        """The node clock (ns; /clock under use_sim_time)."""
-        return self.get_clock().now().nanoseconds
+        """The node clock (ns; /clock under use_sim_time). Without ROS time active, rcl's ROS
+        clock is the system clock (CLOCK_REALTIME), read here directly: ``Clock.now()``
+        costs microseconds, and the front end reads the clock at every message."""
+        if self._ros_time_active:
+            return self.get_clock().now().nanoseconds
+        return time.time_ns()
+
+    def _on_time_source(self, parameters):
+        """After a parameter change: follow ``use_sim_time`` (rclpy's TimeSource has switched
+        the clock in its set callback)."""
+        if any(p.name == 'use_sim_time' for p in parameters):
+            self._ros_time_active = self.get_clock().ros_time_is_active
 
     # -- parameters -----------------------------------------------------------------------
     def _subscribe_command(self, wanted):
@@ -119,6 +134,16 @@ class EstimatorNode(Node):
         return handler(conv.stamp_to_ns(msg.header.stamp), value, error)
 
     @staticmethod
+    def _on_force_data(handler, data):
+        """A WrenchStamped (serialized, or a message) to ``handler(stamp, force, error)``."""
+        if isinstance(data, bytes):
+            fast = conv.cdr_force(data)
+            if fast is not None:
+                return handler(fast[0], fast[1], None)
+            data = conv.deserialize(data, itf.LOAD_SENSOR.type)
+        return EstimatorNode._offer(handler, conv.read_force, data)
+
+    @staticmethod
     def _read_position(msg, names):
         """[position] or [position, velocity] of a one-joint JointState: the checks of
         conversions.read_joint_state, on its common case without building arrays."""
@@ -131,15 +156,25 @@ class EstimatorNode(Node):
         return [float(position[0])] + ([float(velocity[0])] if len(v) else [])
 
     def _on_position(self, sensor, msg):
+        """A wheel or deflection JointState: serialized (the subscription is raw), or a
+        message."""
         start = time.perf_counter()
         names = POSITION_SENSORS[sensor]
+        fast = None
+        if isinstance(msg, bytes):
+            fast = conv.cdr_joint(msg, self._names[sensor])
+            if fast is None:
+                msg = conv.deserialize(msg, itf.WHEEL_SENSOR.type)
+        if fast is not None:
+            (stamp, value), error = fast, None
+        else:
+            stamp = conv.stamp_to_ns(msg.header.stamp)
+            try:
+                value, error = self._read_position(msg, names), None
+            except conv.MessageError as exc:
+                value, error = None, exc.reason
         try:
-            value, error = self._read_position(msg, names), None
-        except conv.MessageError as exc:
-            value, error = None, exc.reason
-        try:
-            self._publish(self.front.on_position(
-                sensor, conv.stamp_to_ns(msg.header.stamp), value, error))
+            self._publish(self.front.on_position(sensor, stamp, value, error))
             bekker = self.front.take_bekker()
             if bekker is not None:
                 stamp = conv.ns_to_stamp(bekker.stamp_ns)

@@ -34,9 +34,10 @@ def publisher(node, topic):
     return node.create_publisher(topic.type, topic.name, topic.qos)
 
 
-def subscription(node, topic, callback):
-    """``node.create_subscription`` for a :class:`Topic`."""
-    return node.create_subscription(topic.type, topic.name, callback, topic.qos)
+def subscription(node, topic, callback, raw=False):
+    """``node.create_subscription`` for a :class:`Topic` (``raw``: the callback gets the
+    serialized bytes, conversions.cdr_*)."""
+    return node.create_subscription(topic.type, topic.name, callback, topic.qos, raw=raw)
 
 
 #: Commands and estimates: reliable, keep last 10 (the usual ROS 2 split: sensor data best

@@ -49,9 +49,15 @@ def spin(node, kind, stop=()):
     else:
         executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
+    # The context's shutdown is noted by its own callback, not asked after every event:
+    # Context.ok() takes a lock and costs microseconds, at 4 000 events/s a few % of a core.
+    # (The callback returns None: rclpy calls a plain function as if a weak reference.)
+    done = []
+    node.context.on_shutdown(lambda: done.append(True))
     try:
-        while node.context.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
+        while not stop and not done and node.context.ok():
+            while not stop and not done:
+                executor.spin_once(timeout_sec=0.1)
     finally:
         executor.shutdown()
 

@@ -122,16 +122,18 @@ class SimulatorNode(Node):
 
     # -- stepping and publishing ----------------------------------------------------------
     def _on_timer(self):
-        self.advance(self.loop.steps_due(time.monotonic()))
+        wall = time.monotonic()
+        self.advance(self.loop.steps_due(wall), wall)
 
-    def advance(self, n):
+    def advance(self, n, wall_s=None):
         """Advance the plant by ``n`` internal steps, publishing every sample that falls due
-        (and /clock after them)."""
+        (and /clock after them); ``wall_s``: the timer tick's steady-clock time (samples
+        stamped when due on the wall-clock lock, SimulatorLoop.advance)."""
         if n <= 0:
             return
         now_ns = 0 if self.loop.clock_mode else self.get_clock().now().nanoseconds
         last_ns = stamp = None
-        for stream, stamp_ns, value in self.loop.advance(n, now_ns):
+        for stream, stamp_ns, value in self.loop.advance(n, now_ns, wall_s):
             if stamp_ns != last_ns:
                 last_ns, stamp = stamp_ns, conv.ns_to_stamp(stamp_ns)
             self._write[stream](stream, stamp, value)

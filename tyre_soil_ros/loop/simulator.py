@@ -256,13 +256,19 @@ class SimulatorLoop:
         return 0.0, None
 
     # -- stepping -------------------------------------------------------------------------
-    def advance(self, n, now_ns=0):
+    def advance(self, n, now_ns=0, wall_s=None):
         """Advance the plant by ``n`` internal steps; return the :class:`Sample` list of every
         stream that fell due, in step order.
 
         Stamps: with ``publish_clock`` the simulated time of the sample; else the node clock,
-        ``now_ns`` being its time now, with the n steps spread back over the wall time they
-        represent (``internal_step_s / real_time_factor`` each).
+        ``now_ns`` being its time now, each step ``internal_step_s / real_time_factor`` of
+        wall time after the one before. With ``wall_s`` (the steady-clock time of this tick,
+        the one given to :meth:`steps_due`) a step is stamped with the time it fell due on
+        the wall-clock lock, carried over to the node clock at ``now_ns``: a stream's stamps
+        are then evenly spaced whatever the jitter of the ticks (the estimator's
+        discretisation is reused, not recomputed per step length), and a late tick shows as
+        the samples' age. Without it (or before the lock), the n steps are spread back over
+        the wall time they represent, ending now.
         """
         n = int(n)
         if n <= 0:
@@ -275,8 +281,13 @@ class SimulatorLoop:
         if self.clock_mode:
             base_ns, step_ns = 0, self.dt_ns
         else:
-            step_ns = self.dt_ns / self.values['real_time_factor']
-            base_ns = now_ns - (i0 + n) * step_ns
+            rtf = self.values['real_time_factor']
+            step_ns = self.dt_ns / rtf
+            if wall_s is not None and self._anchor is not None:
+                wall0, steps0 = self._anchor
+                base_ns = now_ns + round((wall0 - wall_s - steps0 * dt / rtf) * NS)
+            else:
+                base_ns = now_ns - round((i0 + n) * step_ns)
         plant, terrain, noise, std = self.plant, self.terrain, self._noise, self.noise_std
         div = self.dividers
         wheel, defl, load_div = div['wheel'], div['deflection'], div['load']
@@ -287,12 +298,11 @@ class SimulatorLoop:
             i = i0 + k
             if terrain.next_time_s <= i * dt + 1e-12:
                 self._scripted_terrain(terrain.due(i * dt))
-            force, setpoint = self.actuator(i * self.dt_ns if self.clock_mode
-                                            else int(base_ns + i * step_ns))
+            force, setpoint = self.actuator(base_ns + round(i * step_ns))
             plant.step(dt, loads[k], force, setpoint, speeds[k])
             self.force_n = force
             self.steps = i + 1
-            stamp = int(base_ns + self.steps * step_ns)
+            stamp = base_ns + round(self.steps * step_ns)
             x = plant.x
             if rows is not None:
                 rows.append((self.steps * dt, *x.tolist(), plant.contact_force(force),

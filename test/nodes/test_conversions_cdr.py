@@ -1,0 +1,62 @@
+"""The estimator's readers of serialized sensor messages (conversions.cdr_*) against rclpy's
+own serializer: the same stamp and values for every well-formed case, None (the full
+deserialization then says why) for everything else."""
+
+import math
+
+import pytest
+from rclpy.serialization import serialize_message
+
+from tyre_soil_ros import conversions as conv
+
+pytestmark = pytest.mark.ros
+
+STAMP_NS = 1_797_000_123 * 1_000_000_000 + 456_789_012
+
+
+@pytest.mark.parametrize('frame', ['', 'a', 'ab', 'abc', 'wheel', 'base_link_12'])
+@pytest.mark.parametrize('name', ['wheel', 'tyre_deflection'])
+@pytest.mark.parametrize('velocity', [[], [-0.25]])
+def test_joint_state_read_from_its_bytes(frame, name, velocity):
+    # Frame and joint names of every length mod 4 and mod 8 exercise the CDR alignment.
+    msg = conv.make_joint_state(conv.ns_to_stamp(STAMP_NS), [name], [0.0123], velocity)
+    msg.header.frame_id = frame
+    data = serialize_message(msg)
+    assert conv.cdr_joint(data, name.encode()) == (STAMP_NS, [0.0123] + velocity)
+    assert conv.cdr_joint(data, b'other') is None
+    back = conv.deserialize(data, type(msg))
+    assert conv.stamp_to_ns(back.header.stamp) == STAMP_NS
+
+
+@pytest.mark.parametrize('change', ['two_names', 'two_positions', 'two_velocities', 'nan',
+                                    'inf_velocity', 'truncated', 'big_endian'])
+def test_joint_state_outside_the_common_case_is_left_to_the_full_reader(change):
+    names, position, velocity = ['wheel'], [0.01], [0.2]
+    if change == 'two_names':
+        names = ['wheel', 'x']
+    elif change == 'two_positions':
+        position = [0.01, 0.02]
+    elif change == 'two_velocities':
+        velocity = [0.2, 0.3]
+    elif change == 'nan':
+        position = [math.nan]
+    elif change == 'inf_velocity':
+        velocity = [math.inf]
+    msg = conv.make_joint_state(conv.ns_to_stamp(STAMP_NS), names, position, velocity)
+    data = serialize_message(msg)
+    if change == 'truncated':
+        data = data[:-24]                     # ends inside the velocity (effort is not read)
+    elif change == 'big_endian':
+        data = b'\x00\x00' + data[2:]
+    assert conv.cdr_joint(data, b'wheel') is None
+
+
+@pytest.mark.parametrize('frame', ['', 'wheel', 'wheel_frame', 'abcdefg'])
+def test_wrench_read_from_its_bytes(frame):
+    msg = conv.make_force(conv.ns_to_stamp(STAMP_NS), frame, 16_929.5)
+    msg.wrench.torque.y = 2.0
+    data = serialize_message(msg)
+    assert conv.cdr_force(data) == (STAMP_NS, 16_929.5)
+    msg.wrench.torque.x = math.nan                  # every component must be finite
+    assert conv.cdr_force(serialize_message(msg)) is None
+    assert conv.cdr_force(data[:30]) is None
