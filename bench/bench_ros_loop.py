@@ -72,7 +72,9 @@ KHZ_EST200 = dict(KHZ, estimator={'publish_rate_hz': 200.0})
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
                ('front end (loop/estimator.py)', 'front', 0.0),
                ('node callbacks, every stamp published', 'node', 0.0),
-               ('node callbacks, estimates at 200 Hz', 'node', 200.0)]
+               ('node callbacks, estimates at 200 Hz', 'node', 200.0),
+               ('node all-in over DDS, every stamp published', 'allin', 0.0),
+               ('node all-in over DDS, estimates at 200 Hz', 'allin', 200.0)]
 
 
 def node_env(domain_id):
@@ -352,7 +354,7 @@ PING_COLUMNS = [('figure', 'configuration'), ('timer_rate_hz', 'timer Hz'),
 
 COST_COLUMNS = [('figure', 'layer'), ('us_per_stamp', 'us/stamp (least disturbed batch)'),
                 ('us_per_measurement', 'us/position measurement'),
-                ('us_median', 'median batch us')]
+                ('us_median', 'median batch us'), ('processed', 'taken (all-in)')]
 
 
 def measure_costs(quick, tree):
@@ -362,20 +364,25 @@ def measure_costs(quick, tree):
     env['PYTHONPATH'] = tree
     rows = []
     for label, layer, rate in COST_LAYERS:
-        means = []
+        means, taken = [], []
         for _ in range(1 if quick else 3):
             proc = subprocess.run([sys.executable, os.path.join(BENCH_DIR, 'estimator_cost.py'),
                                    layer, '--rate', str(rate)], env=env, cwd=REPO,
                                   capture_output=True, text=True, timeout=300)
             lines = [ln for ln in proc.stdout.splitlines() if ln.startswith('{')]
             if proc.returncode or not lines:
-                rows.append({'figure': label, 'error': proc.stderr.strip()[-200:]})
+                rows.append({'figure': label, 'error': (proc.stderr.strip()[-200:]
+                                                        or f'exit {proc.returncode}')})
                 break
-            means += json.loads(lines[-1])['us_per_stamp']
+            result = json.loads(lines[-1])
+            means += result['us_per_stamp']
+            if 'processed' in result:
+                taken.append(result['processed'])
         else:
             best = min(means)
             rows.append({'figure': label, 'us_per_stamp': best, 'us_per_measurement': best / 2,
-                         'us_median': float(np.median(means))})
+                         'us_median': float(np.median(means)),
+                         'processed': max(taken) if taken else None})
     return rows
 
 

@@ -11,6 +11,14 @@ plant, publishers, subscriptions). CPU is the figure that does not depend on the
 load; wall time is what a restart waits for. DDS discovery and the first message come after
 this (bench_ros_loop.py, and the restart tests in test/test_robustness_faults.py). Each
 figure is the median of ``--repeats`` fresh processes.
+
+Then the restart itself (``--restart``, on by default): the default loop (bringup's three
+nodes, pressure plant and actuation) runs until the controller answers; one node is killed
+(SIGKILL) and started again, and an in-process peer times, from the new process's start, its
+first output at the peer (estimate/sinkage, command/tyre_pressure or sensors/wheel) and the
+first command that answers a measurement published after the restart (the loop closed again:
+the command's stamp is that measurement's). Median and largest of ``--repeats`` restarts per
+node, with the load average.
 """
 
 import argparse
@@ -69,6 +77,56 @@ def measure(node, repeats, domain_id):
 
 COLUMNS = [('figure', 'figure'), ('value', 'CPU s'), ('import_cpu_s', 'imports CPU'),
            ('construct_cpu_s', 'construct CPU'), ('wall_s', 'wall s')]
+RESTART_COLUMNS = [('figure', 'figure'), ('value', 'closed loop s (median)'),
+                   ('closed_max_s', 'max s'), ('first_output_s', 'first output s (median)'),
+                   ('load', 'load average 1 min'), ('restarts', 'restarts')]
+#: Topic of each node's first output after a restart.
+FIRST_OUTPUT = {'estimator': 'estimate', 'controller': 'command', 'simulator': 'wheel'}
+
+
+def measure_restart(node, repeats, domain_id):
+    """Kill ``node`` in the running default loop and start it again, ``repeats`` times."""
+    import signal
+    import time
+    from bench_ros_loop import LOG_DIR, LoopPeer, node_env
+    from tyre_soil_ros.bringup import Loop, loop_commands
+    loop = Loop(loop_commands(), env=node_env(domain_id),
+                log_dir=os.path.join(LOG_DIR, f'restart_{node}'))
+    peer = LoopPeer(domain_id)
+    closed, first, loads = [], [], []
+    try:
+        loop.start()
+        if not peer.spin_for(30.0, until=lambda: len(peer.command) >= 20):
+            return {'figure': f'{node}: restart to closed loop', 'error': 'no commands'}
+        for _ in range(repeats):
+            proc = loop.processes[node]
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            peer.spin_for(0.5)
+            peer.clear()
+            t0 = time.time_ns()
+            loads.append(os.getloadavg()[0])
+            loop.spawn(node)
+
+            def answered():
+                wheel = {s for r, s in peer.wheel if r > t0}
+                return any(s in wheel for _, s in peer.command)
+            if not peer.spin_for(30.0, until=answered):
+                break
+            outputs = getattr(peer, FIRST_OUTPUT[node])
+            first.append((outputs[0][0] - t0) / 1e9)
+            wheel = {s for r, s in peer.wheel if r > t0}
+            closed.append((min(r for r, s in peer.command if s in wheel) - t0) / 1e9)
+            peer.spin_for(2.0)
+    finally:
+        peer.close()
+        loop.stop()
+    if not closed:
+        return {'figure': f'{node}: restart to closed loop', 'error': 'never closed again'}
+    return {'figure': f'{node}: restart to closed loop', 'node': node, 'unit': 's',
+            'value': float(np.median(closed)), 'closed_max_s': max(closed),
+            'first_output_s': float(np.median(first)), 'closed_s': closed,
+            'load': float(np.median(loads)), 'restarts': len(closed)}
 
 
 def main(argv=None):
@@ -77,13 +135,26 @@ def main(argv=None):
     parser.add_argument('--repeats', type=int, default=5)
     parser.add_argument('--domain', type=int, default=int(os.environ.get('BENCH_DOMAIN_ID',
                                                                          '93')))
+    parser.add_argument('--no-restart', dest='restart', action='store_false',
+                        help='only imports and construction')
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     rows = [measure(node, repeats, args.domain) for node in NODES]
     info = machine_info()
     print(table(rows, COLUMNS, title=f'Node start-up, median of {repeats} ({info["cpus"]} '
                                      f'CPUs, load {info["load_average_1_5_15"]})'))
-    path = write_result('startup', rows, columns=COLUMNS)
+    restart_rows = []
+    if args.restart:
+        restart_rows = [measure_restart(node, 1 if args.quick else 3, args.domain)
+                        for node in NODES]
+        print()
+        print(table(restart_rows, RESTART_COLUMNS, title='Restart (SIGKILL, start again) to '
+                    'closed loop, the default loop'))
+        for row in restart_rows:
+            if 'error' in row:
+                print(f'  {row["figure"]}: ERROR {row["error"]}')
+    path = write_result('startup', rows, restart=restart_rows, columns=COLUMNS,
+                        restart_columns=RESTART_COLUMNS)
     print(f'wrote {path}')
 
 

@@ -145,8 +145,9 @@ def node_layer(samples, batch, rate):
 
 def feed(n, domain):
     """The feeder process of the all-in layer: n stamps of the stream at 1 kHz (wheel,
-    deflection, load, actuator force, stamped with the system clock as the simulator stamps
-    them) once the estimator's subscription is matched; prints how many were sent."""
+    deflection, load, actuator force), each stamped with the system-clock time it is due (1 ms
+    apart, as the simulator stamps them) and published then, once the estimator's
+    subscriptions are matched; prints how many were sent."""
     import rclpy
     from tyre_soil_ros import conversions as conv
     from tyre_soil_ros import interfaces as itf
@@ -164,12 +165,12 @@ def feed(n, domain):
     msgs = (conv.make_joint_state(stamp, ['wheel'], [0.0], [0.0]),
             conv.make_joint_state(stamp, ['tyre_deflection'], [0.0], [0.0]),
             conv.make_force(stamp, 'wheel', 0.0), conv.make_force(stamp, 'wheel', 0.0))
-    t0 = time.monotonic()
+    t0, t0_ns = time.monotonic(), time.time_ns()
     for k, s in enumerate(samples):
         delay = t0 + k * 1e-3 - time.monotonic()
         if delay > 0.0:
             time.sleep(delay)
-        stamp = conv.ns_to_stamp(time.time_ns())
+        stamp = conv.ns_to_stamp(t0_ns + k * 1_000_000)
         for msg in msgs:
             msg.header.stamp = stamp
         msgs[0].position, msgs[0].velocity = s[0][:1], s[0][1:]

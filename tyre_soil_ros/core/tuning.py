@@ -17,7 +17,6 @@ import math
 import time
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 from .errors import ParameterError
 from .params import check
@@ -383,6 +382,9 @@ def tune(plant_config: PlantConfig, actuation='force', constraints=None, *,
                               dt, limits, delay_s, **pid_opt)
         return _objective(metrics, constraints)
 
+    # Imported here: scipy.optimize costs the controller node (which only needs the default
+    # gains of this module) about half a second of start-up (bench/bench_startup.py).
+    from scipy.optimize import differential_evolution
     found = differential_evolution(cost, bounds, seed=seed, maxiter=maxiter, popsize=popsize,
                                    tol=1e-3, polish=False, init='sobol')
     gains = gains_of(found.x)
