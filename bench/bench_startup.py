@@ -113,8 +113,10 @@ def measure_restart(node, repeats, domain_id):
                 return any(s in wheel for _, s in peer.command)
             if not peer.spin_for(30.0, until=answered):
                 break
-            outputs = getattr(peer, FIRST_OUTPUT[node])
-            first.append((outputs[0][0] - t0) / 1e9)
+            # (The peer may match the new publisher after the loop's own subscribers.)
+            outputs = [o[0] for o in getattr(peer, FIRST_OUTPUT[node]) if o[0] > t0]
+            if outputs:
+                first.append((outputs[0] - t0) / 1e9)
             wheel = {s for r, s in peer.wheel if r > t0}
             closed.append((min(r for r, s in peer.command if s in wheel) - t0) / 1e9)
             peer.spin_for(2.0)
@@ -125,7 +127,7 @@ def measure_restart(node, repeats, domain_id):
         return {'figure': f'{node}: restart to closed loop', 'error': 'never closed again'}
     return {'figure': f'{node}: restart to closed loop', 'node': node, 'unit': 's',
             'value': float(np.median(closed)), 'closed_max_s': max(closed),
-            'first_output_s': float(np.median(first)), 'closed_s': closed,
+            'first_output_s': float(np.median(first)) if first else None, 'closed_s': closed,
             'load': float(np.median(loads)), 'restarts': len(closed)}
 
 
