@@ -53,7 +53,7 @@ NOMINAL_PROFILE = 'paper_loose_sand'
 
 
 def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_RATE_HZ,
-        nominal=NOMINAL_PROFILE, kind='paper', setpoint_kpa=None):
+        nominal=NOMINAL_PROFILE, kind='paper', setpoint_kpa=None, config=None):
     """Run plant + sensors + filter; return a dict of figures and per-sample series.
 
     ``setpoint_kpa`` (pressure plant): function of time giving the CTIS setpoint; the filter
@@ -61,8 +61,8 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
     """
     rng = np.random.default_rng(seed)
     plant = Plant(PlantConfig(soil=library[soils[0]], kind=kind))
-    pressure_f = None
-    est = SoilStiffnessEKF(EstimatorConfig(soil=library[nominal]))
+    pressure_f = applied = None
+    est = SoilStiffnessEKF(config or EstimatorConfig(soil=library[nominal]))
     every = int(round(1.0 / (rate_hz * PLANT_DT_S)))
     dt_f = every * PLANT_DT_S
     n_steps = int(round(duration_s / PLANT_DT_S))
@@ -94,8 +94,11 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
             p_meas = plant.pressure_kpa + rng.normal(0.0, NOISE['pressure_kpa'])
             pressure_f = p_meas if pressure_f is None else pressure_f + (
                 1.0 - math.exp(-dt_f / 0.5)) * (p_meas - pressure_f)
-            if abs(pressure_f - est._pressure_kpa) > 0.5:
+            # As the estimator's front end: the filter follows the low-passed pressure in
+            # steps of 0.5 kPa.
+            if applied is None or abs(pressure_f - applied) > 0.5:
                 est.set_tyre_pressure(pressure_f)
+                applied = pressure_f
         start = time.perf_counter()
         if not initialised:
             est.reset(wheel, defl, load_meas)

@@ -122,6 +122,10 @@ class SoilStiffnessEKF:
         #: While True the updates leave ln K and the mass scale as they are (see update).
         self.hold_parameters = False
         self._steps = 0
+        self._unloaded = False
+        #: The filter's time (s, the sum of its steps) and the last pressure input (kPa, s).
+        self._time_s = 0.0
+        self._pressure_input = None
         self._health = Consistency()
         self._config = config
         self._pressure_kpa = config.pressure_kpa
@@ -150,12 +154,37 @@ class SoilStiffnessEKF:
         self._set_priors()
 
     def set_tyre_pressure(self, pressure_kpa):
-        """Take Kt, Ct (and the patch-dependent Ms, Mss, Cs) at a measured tyre pressure."""
+        """Take Kt, Ct (and the patch-dependent Ms, Mss, Cs) at a measured tyre pressure.
+
+        ``pressure_kpa`` is the measured pressure low-passed with the time constant
+        ``config.pressure_input_lag_s`` (the estimator node's ``pressure_time_constant_s``):
+        the filter takes the pressure that low-pass lags, y + tau dy/dt (the inverse of a
+        first-order lag, dy/dt from this call and the previous one over the filter's own
+        time). Uncompensated, a CTIS ramp of 10 kPa/s leaves Kt 1.5 % high behind a 0.5 s
+        low-pass, and the filter reads the tyre's excess force as a 1.4 % stiffer soil at 7
+        times its sigma (bench/bench_estimator.py, the deflation row).
+        """
         tyre = self._config.tyre
-        p = min(max(float(pressure_kpa), tyre.pressure_min_kpa), tyre.pressure_max_kpa)
+        y, tau = float(pressure_kpa), self._config.pressure_input_lag_s
+        rate = 0.0
+        if self._pressure_input is not None and self._time_s > self._pressure_input[1]:
+            rate = (y - self._pressure_input[0]) / (self._time_s - self._pressure_input[1])
+        self._pressure_input = (y, self._time_s)
+        p = min(max(y + tau * rate, tyre.pressure_min_kpa), tyre.pressure_max_kpa)
         if abs(p - self._pressure_kpa) > 1e-9:
             self._pressure_kpa = p
+            theta_before = math.log(self.model.nominal_stiffness)
             self._set_priors()
+            self._pressure_moved(math.log(self.model.nominal_stiffness) - theta_before)
+
+    def _pressure_moved(self, d_theta_nominal):
+        """K_soil follows the contact patch (doc/model.md §3): shift ln K by the nominal
+        profile's change at the new pressure and widen its variance by the spread of that
+        change over the soils (``pressure_stiffness_spread`` times it: the soil's own n is
+        not the nominal's, doc/estimator.md "Honest uncertainties")."""
+        ekf = self._ekf
+        ekf.x[6] += d_theta_nominal
+        ekf.P[6, 6] += (self._config.pressure_stiffness_spread * d_theta_nominal) ** 2
 
     def _set_priors(self):
         #: The augmented model at the current configuration and tyre pressure.
@@ -314,6 +343,11 @@ class SoilStiffnessEKF:
                                  'not finite')
         u = np.array([load_n, force_n])
         self._last_load = load_n
+        # Unloaded, the soil's stiffness leaves no trace in the measurements (the sinkage
+        # F/K is nil); the load sensor's noise, taken as a load by the model, would
+        # otherwise be read as information on K (doc/estimator.md "Honest uncertainties").
+        self._unloaded = abs(load_n) < self._config.unloaded_fraction * \
+            self._config.nominal_load_n
         x = self._ekf.x
         ad, bd, dad_t, dbd_t, dad_m, dbd_m = self.model.transition(dt, x[6], x[7], contact)
         jac = np.eye(NX)
@@ -328,6 +362,7 @@ class SoilStiffnessEKF:
         self._ekf.Q = self._process_noise(dt, contact)
         self._ekf.predict(u)
         self._steps += 1
+        self._time_s += dt
         self._check_health()
 
     def _process_noise(self, dt, contact=True):
@@ -413,7 +448,7 @@ class SoilStiffnessEKF:
             forced = True
         self._health.accept(sensor)
         p = self._ekf.P
-        if self.hold_parameters:
+        if self.hold_parameters or self._unloaded:
             # ln K and the mass scale held (consider parameters, as mu below): after a
             # phase the model does not describe (a touch-down), its transient must not be
             # read as a soil change.

@@ -82,6 +82,7 @@ class Gating:
     adaptive_onset: float = 2.0
     adaptive_power: float = 2.0
     adaptive_max: float = 1e4
+    adaptive_floor: float = 1.0
     model_change_q_scale: float = 100.0
 
     def __post_init__(self):
@@ -132,6 +133,9 @@ class EstimatorConfig:
     refresh_tolerance: float = 1e-2
     mass_scale_limit: float = 5.0
     mass_learning_sigma: float = 0.01
+    unloaded_fraction: float = 0.1
+    pressure_input_lag_s: float = 0.5
+    pressure_stiffness_spread: float = 1.0
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)
@@ -155,6 +159,10 @@ class EstimatorConfig:
               low_open=True)
         check('EstimatorConfig', 'mass_scale_limit', self.mass_scale_limit, 1.0, 100.0)
         check('EstimatorConfig', 'mass_learning_sigma', self.mass_learning_sigma, 0.0, 10.0)
+        check('EstimatorConfig', 'unloaded_fraction', self.unloaded_fraction, 0.0, 1.0)
+        check('EstimatorConfig', 'pressure_input_lag_s', self.pressure_input_lag_s, 0.0, 100.0)
+        check('EstimatorConfig', 'pressure_stiffness_spread', self.pressure_stiffness_spread,
+              0.0, 100.0)
         if self.stiffness_min_n_per_m >= self.stiffness_max_n_per_m:
             raise ParameterError(
                 f'EstimatorConfig.stiffness_min_n_per_m = {self.stiffness_min_n_per_m:g} must '

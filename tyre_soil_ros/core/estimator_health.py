@@ -94,8 +94,12 @@ class Consistency:
         a = 1.0 / g.adaptive_updates
         self.nis_ema += a * (min(nis / dim, 1e4) - self.nis_ema)
         r = self.nis_ema
-        self.q_scale = 1.0 if r <= g.adaptive_onset else min(
-            (r / g.adaptive_onset) ** g.adaptive_power, g.adaptive_max)
+        if r > g.adaptive_onset:
+            self.q_scale = min((r / g.adaptive_onset) ** g.adaptive_power, g.adaptive_max)
+        elif r < 1.0:
+            self.q_scale = max(r ** g.adaptive_power, g.adaptive_floor)
+        else:
+            self.q_scale = 1.0
         values = self._window
         # Normalise to 2 dof so 1-D and 2-D updates share one window (mean dof 2).
         values.append(min(nis, 1e6) * 2.0 / dim)
