@@ -15,12 +15,15 @@ nominal soil its masses are wrong, as they would be on a vehicle.
 Figures per scenario: sinkage RMSE against ground truth and the RMSE of the raw
 sensor-derived sinkage (wheel - deflection measurement); the stiffness error after
 convergence (mean over the last second); the time after the load step (library) or the
-terrain change after which the stiffness error stays within 5 %; the fraction of samples whose
-NEES of (sinkage, deflection, ln K) lies inside its two-sided 95 % chi-square interval.
+terrain change after which the stiffness error stays within 5 %; the NEES of (sinkage,
+deflection, ln K) of this one run from the load step on (before it K leaves no trace in the
+measurements): the fraction of its samples inside the two-sided 95 % chi-square interval of n
+dof (a consistent filter: 95 %), and its time average with the 95 % interval for the effective
+number of independent samples (core.estimator_health.time_averaged_nees).
 Soils whose static sinkage is below ``IDENTIFIABLE_SINKAGE_M`` leave K unidentifiable (the
 sinkage is under the sensor noise): their K columns read n/i and their NEES uses
 (sinkage, deflection) only. Targets: K within 5 % within 2 s of a terrain change, sinkage RMSE
-at most half the raw error, NEES consistency at least 90 %.
+at most half the raw error, NEES consistency (fraction inside) at least 90 %.
 """
 
 import argparse
@@ -37,6 +40,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from tyre_soil_ros.core.estimator import (chi2_bounds, EstimatorConfig, nees,  # noqa: E402
                                           SoilStiffnessEKF)
+from tyre_soil_ros.core.estimator_config import IDENTIFIABLE_SINKAGE_M  # noqa: E402
+from tyre_soil_ros.core.estimator_health import time_averaged_nees  # noqa: E402
 from tyre_soil_ros.core.plant import Plant, PlantConfig  # noqa: E402
 from tyre_soil_ros.core.profiles import load_profiles  # noqa: E402
 from tyre_soil_ros.core.soil import identify  # noqa: E402
@@ -47,8 +52,6 @@ SENSOR_RATE_HZ = 200.0
 NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0, 'pressure_kpa': 1.0}
 LOAD_N = 16_929.0
 LOAD_START_S = 0.5
-#: Static sinkage below this leaves K unidentifiable (about 3 raw sinkage sigmas).
-IDENTIFIABLE_SINKAGE_M = 2e-3
 NOMINAL_PROFILE = 'paper_loose_sand'
 
 
@@ -70,7 +73,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         >= IDENTIFIABLE_SINKAGE_M
     comps = (1, 'deflection', 6) if identifiable else (1, 'deflection')
     lo, hi = chi2_bounds(len(comps), 0.95)
-    t_s, err, raw, k_rel, inside, step_us = [], [], [], [], [], []
+    t_s, err, raw, k_rel, inside, nees_v, step_us = [], [], [], [], [], [], []
     initialised = False
     last_load = 0.0
     for i in range(n_steps):
@@ -117,7 +120,13 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         k_rel.append(e.stiffness_n_per_m / k_true - 1.0)
         v, _ = nees(est, x, k_true, comps)
         inside.append(lo <= v <= hi)
-    t_s, err, raw, k_rel = map(np.asarray, (t_s, err, raw, k_rel))
+        nees_v.append(v)
+    t_s, err, raw, k_rel, inside, nees_v = map(np.asarray, (t_s, err, raw, k_rel, inside,
+                                                            nees_v))
+    # NEES from the load step on: before it the wheel carries no load and K leaves no trace
+    # in the measurements, so its NEES would only compare the prior's mean with one soil.
+    loaded = t_s >= LOAD_START_S
+    anees, a_lo, a_hi, k_n, k_eff = time_averaged_nees(nees_v[loaded], len(comps))
     ref = LOAD_START_S if change_time_s is None else change_time_s
     if setpoint_kpa is not None and change_time_s is not None:
         ref = change_time_s
@@ -140,11 +149,22 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         'raw_sinkage_rmse_m': float(np.sqrt(np.mean(raw ** 2))),
         'stiffness_error': float(np.mean(k_rel[last])) if identifiable else None,
         'time_to_5pct_s': settle,
-        'nees_inside_95': float(np.mean(inside)), 'nees_dof': len(comps),
+        'nees_inside_95': float(np.mean(inside[loaded])), 'nees_dof': len(comps),
+        'nees_bounds_95': [lo, hi],
+        'nees_above_95': float(np.mean(nees_v[loaded] > hi)),
+        'nees_inside_95_whole_run': float(np.mean(inside)),
+        'nees_time_average': anees, 'nees_time_average_bounds_95': [a_lo, a_hi],
+        'nees_samples': int(k_n), 'nees_effective_samples': k_eff,
         'us_per_step': step_us, 'counters': dict(est.counters),
         'model_changes': est.reinit_reasons.get('persistent_rejection', 0),
         'reinits': {k: v for k, v in est.reinit_reasons.items() if k != 'persistent_rejection'},
     }
+
+
+def anees_ok(r):
+    """The time-averaged NEES of a scenario inside its 95 % bounds."""
+    low, high = r['nees_time_average_bounds_95']
+    return low <= r['nees_time_average'] <= high
 
 
 def main(argv=None):
@@ -179,7 +199,8 @@ def main(argv=None):
     print(f'Estimator benchmark: nominal profile {NOMINAL_PROFILE}, sensors '
           f'{SENSOR_RATE_HZ:g} Hz, noise {NOISE}')
     head = (f'{"scenario":45s} {"RMSE mm":>8s} {"raw mm":>7s} {"ratio":>6s} {"K err %":>8s} '
-            f'{"t5% s":>6s} {"NEES in":>7s} {"chg":>4s}')
+            f'{"t5% s":>6s} {"NEES in":>7s} {"chg":>4s}  {"n":>1s} {"ANEES":>6s} '
+            f'{"95 % bounds":>13s} {"K":>5s} {"K_eff":>5s}')
     print(head)
     print('-' * len(head))
     all_us = []
@@ -195,7 +216,11 @@ def main(argv=None):
         print(f'{label[:45]:45s} {1e3 * r["sinkage_rmse_m"]:8.3f} '
               f'{1e3 * r["raw_sinkage_rmse_m"]:7.3f} '
               f'{r["sinkage_rmse_m"] / r["raw_sinkage_rmse_m"]:6.2f} {kerr:>8s} {t5s:>6s} '
-              f'{100 * r["nees_inside_95"]:6.1f}% {r["model_changes"]:4d}')
+              f'{100 * r["nees_inside_95"]:6.1f}%{"*" if r["nees_inside_95"] >= 0.9 else " "}'
+              f'{r["model_changes"]:3d}  {r["nees_dof"]:1d} {r["nees_time_average"]:6.2f} '
+              f'[{r["nees_time_average_bounds_95"][0]:5.2f},'
+              f'{r["nees_time_average_bounds_95"][1]:6.2f}]{"*" if anees_ok(r) else " "}'
+              f'{r["nees_samples"]:5d} {r["nees_effective_samples"]:5.0f}')
         all_us.extend(r['us_per_step'][1:])
     for name, z0 in skipped:
         print(f'skipped {name}: Bekker sinkage {z0:.2f} m at {LOAD_N:g} N exceeds the tyre '
@@ -212,13 +237,19 @@ def main(argv=None):
                for r in changes)
     rmse_ok = [r for _, r in rows if r['sinkage_rmse_m'] <= 0.5 * r['raw_sinkage_rmse_m']]
     nees_ok = [r for _, r in rows if r['nees_inside_95'] >= 0.90]
+    anees_in = [r for _, r in rows if anees_ok(r)]
     k_ok = [r for r in ident if abs(r['stiffness_error']) <= 0.05]
     print('\nTargets:')
     print(f'  stiffness within 5 % within 2 s of the terrain change: '
           f'{"MET" if t_ok else "NOT MET"} ('
           + ', '.join(f'{r["time_to_5pct_s"]:.2f} s' for r in changes) + ')')
     print(f'  sinkage RMSE <= half the raw error: {len(rmse_ok)}/{len(rows)} scenarios')
-    print(f'  NEES consistency >= 90 %: {len(nees_ok)}/{len(rows)} scenarios')
+    print(f'  NEES consistency >= 90 %: {len(nees_ok)}/{len(rows)} scenarios (NEES in: the '
+          'share of samples from the load step on whose NEES lies inside its two-sided 95 % '
+          'chi-square interval, n dof; *: >= 90 %)')
+    print(f'  time-averaged NEES inside its 95 % bounds: {len(anees_in)}/{len(rows)} scenarios '
+          '(ANEES: one run, from the load step on, K samples; bounds chi2.ppf(0.025 / 0.975, '
+          'n K_eff) / K_eff, K_eff = K / the integrated autocorrelation time of the NEES)')
     print(f'  (stiffness within 5 % after convergence: {len(k_ok)}/{len(ident)} identifiable '
           'scenarios)')
 
@@ -237,7 +268,8 @@ def main(argv=None):
         'skipped': [{'profile': n, 'bekker_sinkage_m': z} for n, z in skipped],
         'targets': {'terrain_change_5pct_within_2s': t_ok,
                     'rmse_half_raw': f'{len(rmse_ok)}/{len(rows)}',
-                    'nees_90pct': f'{len(nees_ok)}/{len(rows)}'},
+                    'nees_90pct': f'{len(nees_ok)}/{len(rows)}',
+                    'nees_time_average_in_bounds': f'{len(anees_in)}/{len(rows)}'},
     }
     with open(args.out, 'w', encoding='utf-8') as stream:
         json.dump(result, stream, indent=1, default=lambda v: None if v is None else str(v))

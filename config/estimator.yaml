@@ -21,9 +21,9 @@ estimator:
     deflection_noise_m: 0.0005              # m
     deflection_velocity_noise_mps: 0.01     # m/s
     load_noise_n: 50.0                      # N
-    accel_noise: 0.5                        # m/s^2/sqrt(Hz)
+    accel_noise: 0.1                        # m/s^2/sqrt(Hz)
     subsoil_accel_noise: 0.05               # m/s^2/sqrt(Hz)
-    stiffness_walk: 0.003                   # 1/sqrt(s)
+    stiffness_walk: 0.001                   # 1/sqrt(s)
     mass_walk: 0.003                        # 1/sqrt(s)
     gate_chi2: 30.0
     max_consecutive_rejections: 3
@@ -31,7 +31,7 @@ estimator:
     nis_alpha: 0.001
     divergence_windows: 3
     initial_stiffness_n_per_m: 0.0          # N/m
-    initial_log_stiffness_sigma: 1.0
+    initial_log_stiffness_sigma: 1.5
     initial_log_mass_sigma: 0.7
     force_input: 'measured'                 # measured | command | none
     force_timeout_s: 0.5                    # s

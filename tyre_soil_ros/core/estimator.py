@@ -52,6 +52,8 @@ __all__ = ['chi2_bounds', 'DT_QUANTUM_S', 'Estimate', 'EstimatorConfig', 'Gating
            'Noise', 'NX', 'SENSORS', 'SoilStiffnessEKF', 'STATE_NAMES', 'UpdateResult']
 
 
+#: Variance of ln K above which the prediction carries its second-order term (sigma 0.03).
+SECOND_ORDER_VARIANCE = 1e-3
 #: The measurement rows of each sensor by measurement length (1: position, 2: with velocity).
 _H_ROWS = {(sensor, dim): np.ascontiguousarray(h[:dim]) for sensor, h in H.items()
            for dim in (1, 2)}
@@ -73,6 +75,20 @@ def _nis(y, s):
         return math.inf
     y0, y1 = y.tolist()
     return y0 * y0 / a + (y1 - b * y0 / a) ** 2 / schur
+
+
+def _motion_noise(dv, rel, dt):
+    """Process noise of the soil's unmodelled dynamics over one step: the velocity change
+    the model gives the soil and sub-soil masses (dv, m/s) is uncertain by ``rel`` of itself
+    (their mass ratio and sub-soil damping are priors, not estimated: doc/estimator.md
+    "Honest uncertainties"), the position by half a step of it. Nil at rest."""
+    q = np.zeros((NX, NX))
+    for i in (1, 2):
+        v = (rel * float(dv[i])) ** 2
+        q[i, i] = v * dt * dt / 4.0
+        q[i, i + 3] = q[i + 3, i] = v * dt / 2.0
+        q[i + 3, i + 3] = v
+    return q
 
 
 @dataclass(frozen=True)
@@ -359,7 +375,23 @@ class SoilStiffnessEKF:
         nxt[:6] = ad @ xm + bd @ u
         self._next = nxt
         self._ekf.F = jac
-        self._ekf.Q = self._process_noise(dt, contact)
+        q = self._process_noise(dt, contact)
+        rel = self._config.dynamics_rel_sigma
+        if rel > 0.0:
+            q = q + _motion_noise(nxt[3:6] - x[3:6], rel, dt)
+        p_tt = self._ekf.P[6, 6]
+        if p_tt > SECOND_ORDER_VARIANCE:
+            # Second-order EKF term (Athans, Wishner & Bertolini 1968; Bar-Shalom et al. 2001
+            # sec. 10.3) of the scalar parameter ln K: the transition's curvature in it,
+            # f_tt = d2(Ad x + Bd u)/dtheta2, adds the variance of f_tt dtheta^2 / 2,
+            # f_tt f_tt^T P_tt^2 / 2. Large while ln K is far from known (a new soil), nil
+            # once it is; without it the filter is over-confident for the first half second
+            # on a soil ten times stiffer than its prior.
+            d2a, d2b = self.model.second_derivative(dt, x[6], x[7], contact)
+            f_tt = d2a @ xm + d2b @ u
+            q = q.copy()
+            q[:6, :6] += 0.5 * np.outer(f_tt, f_tt) * p_tt * p_tt
+        self._ekf.Q = q
         self._ekf.predict(u)
         self._steps += 1
         self._time_s += dt

@@ -13,7 +13,11 @@ from scipy.stats import chi2
 
 from .errors import ParameterError
 from .params import check, Soil, Tyre
-from .soil import IdentificationOptions
+from .soil import identify, IdentificationOptions
+
+#: A soil whose static sinkage is below this leaves K unidentifiable (about three sigmas of the
+#: raw sinkage Zw - delta of two 0.5 mm sensors): left out of :func:`library_spread`.
+IDENTIFIABLE_SINKAGE_M = 2e-3
 
 
 @dataclass(frozen=True)
@@ -22,7 +26,8 @@ class Noise:
 
     Measurement noise: per-sample standard deviations of the sensors. Process noise:
     ``accel_noise`` is the spectral density of a white acceleration disturbance on each mass
-    (m/s^2/sqrt(Hz), for model mismatch), ``load_noise_n`` the noise of the measured load that
+    (m/s^2/sqrt(Hz), the model mismatch of a wheel at rest; the mismatch in motion is
+    ``EstimatorConfig.dynamics_rel_sigma``'s), ``load_noise_n`` the noise of the measured load that
     drives the prediction (it enters as process noise through B), ``force_noise_n`` that of
     the actuator force input (the same way; default 50 N, the noise of the measured force that
     drives the estimator node's prediction; 0 for a force known exactly), ``stiffness_walk`` the
@@ -35,9 +40,9 @@ class Noise:
     deflection_rate_mps: float = 0.01
     load_noise_n: float = 50.0
     force_noise_n: float = 50.0
-    accel_noise: float = 0.5
+    accel_noise: float = 0.1
     subsoil_accel_noise: float = 0.05
-    stiffness_walk: float = 0.003
+    stiffness_walk: float = 0.001
     mass_walk: float = 0.003
 
     def __post_init__(self):
@@ -114,6 +119,27 @@ class EstimatorConfig:
     fraction and damping. ``initial_stiffness_n_per_m`` (0: the nominal profile's) and the
     initial standard deviations set the prior; ``stiffness_range`` bounds a plausible K_soil
     (outside: divergence).
+
+    The uncertainties the soil library implies (:func:`library_spread` of the shipped library
+    around ``paper_loose_sand`` at the FEDA tyre's 276 kPa and 16 929 N: 1.51, 0.32, 0.69;
+    test/core/test_estimator_nees.py checks the defaults cover them):
+
+    * ``initial_log_stiffness_sigma`` (1.5): the RMS of ln K_soil / K_nominal over the
+      library's passable soils with an identifiable sinkage;
+    * ``dynamics_rel_sigma`` (0.32): the RMS spread of the priors the filter does not
+      estimate, ln (Mss/Ms) and ln Css, each against the nominal's; the velocity change the
+      model gives the soil and sub-soil masses in a step is taken as uncertain by that
+      fraction of itself (process noise nil at rest, large in a transient);
+    * ``pressure_stiffness_spread`` (0.69): the RMS of n_nominal / n - 1: when the tyre
+      pressure moves, ln K is shifted by the nominal profile's change of its patch
+      stiffness (doc/model.md §3, exponent 1/n) and its variance grows by this fraction of
+      the shift, squared.
+
+    ``unloaded_fraction``: below this fraction of ``nominal_load_n`` the updates leave ln K
+    and the mass scale as they are (a sinkage F/K of nil load says nothing on K).
+    ``pressure_input_lag_s``: the time constant of the low-pass the pressure given to
+    ``SoilStiffnessEKF.set_tyre_pressure`` went through (the node's
+    ``pressure_time_constant_s``, same default); the filter inverts it.
     """
 
     soil: Soil
@@ -126,7 +152,7 @@ class EstimatorConfig:
     initial_stiffness_n_per_m: float = 0.0
     initial_position_sigma_m: float = 0.05
     initial_velocity_sigma_mps: float = 0.1
-    initial_log_stiffness_sigma: float = 1.0
+    initial_log_stiffness_sigma: float = 1.5
     initial_log_mass_sigma: float = 0.7
     stiffness_min_n_per_m: float = 1e3
     stiffness_max_n_per_m: float = 1e10
@@ -135,7 +161,8 @@ class EstimatorConfig:
     mass_learning_sigma: float = 0.01
     unloaded_fraction: float = 0.1
     pressure_input_lag_s: float = 0.5
-    pressure_stiffness_spread: float = 1.0
+    dynamics_rel_sigma: float = 0.32
+    pressure_stiffness_spread: float = 0.69
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)
@@ -161,6 +188,7 @@ class EstimatorConfig:
         check('EstimatorConfig', 'mass_learning_sigma', self.mass_learning_sigma, 0.0, 10.0)
         check('EstimatorConfig', 'unloaded_fraction', self.unloaded_fraction, 0.0, 1.0)
         check('EstimatorConfig', 'pressure_input_lag_s', self.pressure_input_lag_s, 0.0, 100.0)
+        check('EstimatorConfig', 'dynamics_rel_sigma', self.dynamics_rel_sigma, 0.0, 10.0)
         check('EstimatorConfig', 'pressure_stiffness_spread', self.pressure_stiffness_spread,
               0.0, 100.0)
         if self.stiffness_min_n_per_m >= self.stiffness_max_n_per_m:
@@ -171,3 +199,36 @@ class EstimatorConfig:
     def with_(self, **changes):
         """Return a copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+
+def library_spread(library, nominal, tyre=None, pressure_kpa=276.0, load_n=16_929.0,
+                   options=IdentificationOptions()):
+    """How far the soils of a library are from a nominal profile, as the filter sees them.
+
+    Over the passable soils (Bekker sinkage below the tyre radius) whose static sinkage is
+    at least :data:`IDENTIFIABLE_SINKAGE_M`, identified at the pressure and load: the RMS of
+    ln K_soil / K_nominal (``'log_stiffness'``), of the priors the filter does not estimate,
+    ln (Mss/Ms) and ln Css against the nominal's combined (``'dynamics'``), and of
+    n_nominal / n - 1 (``'pressure_law'``). The defaults of :class:`EstimatorConfig` are
+    these figures for the shipped library (see its docstring).
+    """
+    tyre = Tyre() if tyre is None else tyre
+    nom = identify(nominal, tyre, pressure_kpa, load_n, options)
+    e0 = nom.elements
+    k, dyn, law = [], [], []
+    for soil in library.values():
+        ident = identify(soil, tyre, pressure_kpa, load_n, options)
+        if not IDENTIFIABLE_SINKAGE_M <= ident.sinkage_m < tyre.radius_m:
+            continue
+        e = ident.elements
+        k.append(np.log(ident.soil_stiffness_n_per_m / nom.soil_stiffness_n_per_m))
+        ratio = np.log((e.mss / e.ms) / (e0.mss / e0.ms))
+        css = np.log(e.css / e0.css) if e.css > 0.0 and e0.css > 0.0 else 0.0
+        dyn.append(ratio ** 2 + css ** 2)
+        law.append(nominal.n / soil.n - 1.0)
+    if not k:
+        raise ParameterError('library_spread: no passable soil with an identifiable sinkage')
+    return {'log_stiffness': float(np.sqrt(np.mean(np.square(k)))),
+            'dynamics': float(np.sqrt(np.mean(dyn))),
+            'pressure_law': float(np.sqrt(np.mean(np.square(law)))),
+            'soils': len(k)}

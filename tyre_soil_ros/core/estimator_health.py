@@ -186,3 +186,39 @@ def nees(estimator, truth_state, truth_stiffness, components=(1, 'deflection', 6
     e = t @ (x - truth)
     s = t @ p @ t.T
     return float(e @ np.linalg.solve(s, e)), len(rows)
+
+
+def integrated_autocorrelation_time(series, c=5.0):
+    """Integrated autocorrelation time of a series (in samples, at least 1): 1 + 2 sum of its
+    autocorrelations up to the first lag M >= c tau (Sokal's automatic window, Sokal 1997,
+    "Monte Carlo methods in statistical mechanics"; the estimator of emcee's
+    ``integrated_time``)."""
+    x = np.asarray(series, dtype=float)
+    x = x - x.mean()
+    n = x.size
+    if n < 2 or not np.any(x):
+        return 1.0
+    f = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n]
+    acf /= acf[0]
+    taus = 2.0 * np.cumsum(acf) - 1.0
+    window = np.nonzero(np.arange(n) >= c * taus)[0]
+    m = window[0] if window.size else n - 1
+    return float(max(taus[m], 1.0))
+
+
+def time_averaged_nees(series, dof, probability=0.95):
+    """Time-averaged NEES of one run and its two-sided chi-square interval.
+
+    For K independent samples of a consistent filter, K times the average is chi-square with
+    K dof degrees of freedom (Bar-Shalom, Li & Kirubarajan 2001, sec. 5.4). A filter's errors
+    are correlated in time, so K is replaced by the effective number of independent samples
+    K / tau (tau: :func:`integrated_autocorrelation_time` of the NEES series). Returns
+    (average, low, high, K, K_eff).
+    """
+    v = np.asarray(series, dtype=float)
+    k = v.size
+    k_eff = max(k / integrated_autocorrelation_time(v), 1.0)
+    a = (1.0 - probability) / 2.0
+    return (float(v.mean()), float(chi2.ppf(a, dof * k_eff)) / k_eff,
+            float(chi2.ppf(1.0 - a, dof * k_eff)) / k_eff, k, k_eff)

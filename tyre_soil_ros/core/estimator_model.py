@@ -60,6 +60,7 @@ class AugmentedModel:
         #: actuator force: core/plant.py's unilateral contact).
         self._parts = {contact: self._matrices(e, contact) for contact in (True, False)}
         self._cache = None
+        self._cache2 = None
 
     def _matrices(self, e, contact):
         kt_, ct_ = (e.kt, e.ct) if contact else (0.0, 0.0)
@@ -94,6 +95,7 @@ class AugmentedModel:
     def clear_cache(self):
         """Forget the cached discretisations (at a re-initialisation)."""
         self._cache = None
+        self._cache2 = None
 
     def elements(self, theta, mu):
         """The model elements with K_soil = e^theta and the soil masses scaled by e^mu."""
@@ -111,6 +113,26 @@ class AugmentedModel:
         m[:6, :6] = (aw + em * (as0 + k * as1)) * dt
         m[:6, 6:] = (bw + em * bs) * dt
         return expm(m)[:6]
+
+    def second_derivative(self, dt, theta, mu, contact=True):
+        """(d2Ad/dtheta2, d2Bd/dtheta2) at (theta, mu): central differences of the exact ZOH
+        (step 0.01, error 1e-4 relative), cached per step length and refreshed like
+        :meth:`transition`. For the second-order term of the prediction (see
+        ``SoilStiffnessEKF.predict``), needed only while ln K is uncertain."""
+        if self._cache2 is None:
+            self._cache2 = {}
+        key = dt if contact else (dt, False)
+        c = self._cache2.get(key)
+        tol = self._tolerance
+        if c is None or abs(theta - c[0]) > tol or abs(mu - c[1]) > tol:
+            if c is None and len(self._cache2) >= CACHE_STEPS:
+                del self._cache2[next(iter(self._cache2))]
+            h = 1e-2
+            d2 = (self.zoh(dt, theta + h, mu, contact) - 2.0 * self.zoh(dt, theta, mu, contact)
+                  + self.zoh(dt, theta - h, mu, contact)) / (h * h)
+            c = self._cache2[key] = (theta, mu, d2[:, :6], d2[:, 6:])
+            self._counters['discretisations'] = self._counters.get('discretisations', 0) + 3
+        return c[2], c[3]
 
     def reference_bd(self, dt, contact=True):
         """Bd of the cached discretisation of step dt (at its reference theta, mu; call after

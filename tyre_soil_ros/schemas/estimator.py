@@ -119,8 +119,9 @@ SCHEMA = [
     Param('bekker_min_pressure_span_kpa', SoilFitConfig().min_pressure_span_kpa, 'Span of the '
           'sampled tyre pressures from which n may be identified (before: the nominal '
           'profile\'s n, flagged)', 'kPa', 0.0, 1000.0, read_only=True),
-    Param('pressure_time_constant_s', 0.5, 'Low-pass time constant of the measured tyre '
-          'pressure (Kt, Ct follow it)', 's', 0.0, 100.0),
+    Param('pressure_time_constant_s', _CONFIG['pressure_input_lag_s'], 'Low-pass time '
+          'constant of the measured tyre pressure (Kt, Ct follow it; the filter inverts the '
+          'lag of its default)', 's', 0.0, 100.0),
     Param('valid_stiffness_rel_sigma', 0.2, 'The stiffness estimate is flagged invalid while '
           'its relative std is above this (sinkage and deflection do not wait for it)', '',
           1e-4, 100.0),
