@@ -79,7 +79,9 @@ def _nis(y, s):
 
 def _motion_noise(dv, rel, dt):
     """Process noise of the soil's unmodelled dynamics over one step: the velocity change
-    the model gives the soil and sub-soil masses (dv, m/s) is uncertain by ``rel`` of itself
+    the model gives the soil and sub-soil masses (dv, m/s: their acceleration at the step's
+    start times dt, the same in a re-run whatever the cached discretisation) is uncertain by
+    ``rel`` of itself
     (their mass ratio and sub-soil damping are priors, not estimated: doc/estimator.md
     "Honest uncertainties"), the position by half a step of it. Nil at rest."""
     q = np.zeros((NX, NX))
@@ -282,11 +284,13 @@ class SoilStiffnessEKF:
         re-runs included)."""
         ekf = self._ekf
         return (ekf.x.copy(), ekf.P.copy(), self._steps, self._last_load, dict(self._last_z),
-                self.valid, self._health.snapshot())
+                self.valid, self._health.snapshot(), self._unloaded, self._time_s,
+                self._pressure_input)
 
     def restore(self, snap):
         """Go back to a :meth:`snapshot` (the model, noise and gating stay the current)."""
-        x, p, self._steps, self._last_load, last_z, self.valid, health = snap
+        (x, p, self._steps, self._last_load, last_z, self.valid, health, self._unloaded,
+         self._time_s, self._pressure_input) = snap
         self._ekf.x, self._ekf.P = x.copy(), p.copy()
         self._last_z = dict(last_z)
         self._health.restore(health)
@@ -378,7 +382,8 @@ class SoilStiffnessEKF:
         q = self._process_noise(dt, contact)
         rel = self._config.dynamics_rel_sigma
         if rel > 0.0:
-            q = q + _motion_noise(nxt[3:6] - x[3:6], rel, dt)
+            acc = self.model.acceleration(xm, u, x[6], x[7], contact)
+            q = q + _motion_noise(acc * dt, rel, dt)
         p_tt = self._ekf.P[6, 6]
         if p_tt > SECOND_ORDER_VARIANCE:
             # Second-order EKF term (Athans, Wishner & Bertolini 1968; Bar-Shalom et al. 2001

@@ -156,7 +156,7 @@ class EstimatorConfig:
     initial_log_mass_sigma: float = 0.7
     stiffness_min_n_per_m: float = 1e3
     stiffness_max_n_per_m: float = 1e10
-    refresh_tolerance: float = 1e-2
+    refresh_tolerance: float = 3e-3
     mass_scale_limit: float = 5.0
     mass_learning_sigma: float = 0.01
     unloaded_fraction: float = 0.1

@@ -60,7 +60,6 @@ class AugmentedModel:
         #: actuator force: core/plant.py's unilateral contact).
         self._parts = {contact: self._matrices(e, contact) for contact in (True, False)}
         self._cache = None
-        self._cache2 = None
 
     def _matrices(self, e, contact):
         kt_, ct_ = (e.kt, e.ct) if contact else (0.0, 0.0)
@@ -95,7 +94,6 @@ class AugmentedModel:
     def clear_cache(self):
         """Forget the cached discretisations (at a re-initialisation)."""
         self._cache = None
-        self._cache2 = None
 
     def elements(self, theta, mu):
         """The model elements with K_soil = e^theta and the soil masses scaled by e^mu."""
@@ -114,25 +112,25 @@ class AugmentedModel:
         m[:6, 6:] = (bw + em * bs) * dt
         return expm(m)[:6]
 
+    def acceleration(self, x, u, theta, mu, contact=True):
+        """Accelerations [Zw'', Zs'', Zss''] of the model at the mechanical state x (6) and
+        the inputs u: the lower rows of A(theta, mu) x + B(mu) u (no discretisation)."""
+        aw, as0, as1, bw, bs = self._parts[contact]
+        em = math.exp(-mu)
+        return ((aw[3:] + em * (as0[3:] + math.exp(theta) * as1[3:])) @ x
+                + (bw[3:] + em * bs[3:]) @ u)
+
     def second_derivative(self, dt, theta, mu, contact=True):
         """(d2Ad/dtheta2, d2Bd/dtheta2) at (theta, mu): central differences of the exact ZOH
-        (step 0.01, error 1e-4 relative), cached per step length and refreshed like
-        :meth:`transition`. For the second-order term of the prediction (see
-        ``SoilStiffnessEKF.predict``), needed only while ln K is uncertain."""
-        if self._cache2 is None:
-            self._cache2 = {}
-        key = dt if contact else (dt, False)
-        c = self._cache2.get(key)
-        tol = self._tolerance
-        if c is None or abs(theta - c[0]) > tol or abs(mu - c[1]) > tol:
-            if c is None and len(self._cache2) >= CACHE_STEPS:
-                del self._cache2[next(iter(self._cache2))]
-            h = 1e-2
-            d2 = (self.zoh(dt, theta + h, mu, contact) - 2.0 * self.zoh(dt, theta, mu, contact)
-                  + self.zoh(dt, theta - h, mu, contact)) / (h * h)
-            c = self._cache2[key] = (theta, mu, d2[:, :6], d2[:, 6:])
-            self._counters['discretisations'] = self._counters.get('discretisations', 0) + 3
-        return c[2], c[3]
+        (step 0.01, error 1e-4 relative). For the second-order term of the prediction
+        (``SoilStiffnessEKF.predict``), needed only while ln K is uncertain (the first tenths
+        of a second on a new soil), so not cached: a re-run from a late measurement repeats
+        it exactly."""
+        h = 1e-2
+        d2 = (self.zoh(dt, theta + h, mu, contact) - 2.0 * self.zoh(dt, theta, mu, contact)
+              + self.zoh(dt, theta - h, mu, contact)) / (h * h)
+        self._counters['second_order_steps'] = self._counters.get('second_order_steps', 0) + 1
+        return d2[:, :6], d2[:, 6:]
 
     def reference_bd(self, dt, contact=True):
         """Bd of the cached discretisation of step dt (at its reference theta, mu; call after
