@@ -81,9 +81,9 @@ def _motion_noise(dv, rel, dt):
     """Process noise of the soil's unmodelled dynamics over one step: the velocity change
     the model gives the soil and sub-soil masses (dv, m/s: their acceleration at the step's
     start times dt, the same in a re-run whatever the cached discretisation) is uncertain by
-    ``rel`` of itself
-    (their mass ratio and sub-soil damping are priors, not estimated: doc/estimator.md
-    "Honest uncertainties"), the position by half a step of it. Nil at rest."""
+    ``rel`` of itself (their mass ratio and sub-soil damping are priors, not estimated:
+    doc/estimator.md "Honest uncertainties"), the position by half a step of it. Nil at
+    rest."""
     q = np.zeros((NX, NX))
     for i in (1, 2):
         v = (rel * float(dv[i])) ** 2
@@ -390,8 +390,9 @@ class SoilStiffnessEKF:
             # sec. 10.3) of the scalar parameter ln K: the transition's curvature in it,
             # f_tt = d2(Ad x + Bd u)/dtheta2, adds the variance of f_tt dtheta^2 / 2,
             # f_tt f_tt^T P_tt^2 / 2. Large while ln K is far from known (a new soil), nil
-            # once it is; without it the filter is over-confident for the first half second
-            # on a soil ten times stiffer than its prior.
+            # once it is. Measured on dense sand (K 12.6 times the prior), 3 s run: it
+            # halves the samples above the NEES bound after the load step (12.8 -> 6.2 %);
+            # the rest is the first-order linearisation's (doc/estimator.md).
             d2a, d2b = self.model.second_derivative(dt, x[6], x[7], contact)
             f_tt = d2a @ xm + d2b @ u
             q = q.copy()
