@@ -167,14 +167,35 @@ def anees_ok(r):
     return low <= r['nees_time_average'] <= high
 
 
+def seeds(library, tyre, count, duration):
+    """The NEES share of every passable library soil over ``count`` seeds: one run's share
+    is a noisy figure (its errors are correlated over seconds)."""
+    print(f'NEES share inside its 95 % interval from the load step on, {count} seeds per soil')
+    passed = 0
+    for name, soil in library.items():
+        if identify(soil, tyre).sinkage_m >= tyre.radius_m:
+            continue
+        share = [run(library, (name,), duration, seed=1000 + k)['nees_inside_95']
+                 for k in range(count)]
+        passed += np.mean(share) >= 0.9
+        print(f'{name:30s} mean {100 * np.mean(share):5.1f} %  runs >= 90 %: '
+              f'{sum(v >= 0.9 for v in share)}/{count}', flush=True)
+    print(f'soils with a mean share >= 90 %: {passed}')
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--quick', action='store_true', help='shorter runs (smoke check)')
     parser.add_argument('--out', default=os.path.join(os.path.dirname(__file__), 'results',
                                                       'estimator.json'))
+    parser.add_argument('--seeds', type=int, default=0,
+                        help='instead: the NEES share of the library rows over this many other '
+                        'seeds (1000, 1001, ...), mean and runs at >= 90 %%')
     args = parser.parse_args(argv)
     library = load_profiles()
     tyre = PlantConfig(soil=library[NOMINAL_PROFILE]).tyre
+    if args.seeds:
+        return seeds(library, tyre, args.seeds, 3.0 if args.quick else 6.0)
     duration = 3.0 if args.quick else 6.0
     rows, skipped = [], []
     for name, soil in library.items():
