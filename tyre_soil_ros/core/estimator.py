@@ -52,6 +52,8 @@ __all__ = ['chi2_bounds', 'DT_QUANTUM_S', 'Estimate', 'EstimatorConfig', 'Gating
            'Noise', 'NX', 'SENSORS', 'SoilStiffnessEKF', 'STATE_NAMES', 'UpdateResult']
 
 
+#: Variance of ln K above which the prediction carries its second-order term (sigma 0.03).
+SECOND_ORDER_VARIANCE = 1e-3
 #: The measurement rows of each sensor by measurement length (1: position, 2: with velocity).
 _H_ROWS = {(sensor, dim): np.ascontiguousarray(h[:dim]) for sensor, h in H.items()
            for dim in (1, 2)}
@@ -73,6 +75,22 @@ def _nis(y, s):
         return math.inf
     y0, y1 = y.tolist()
     return y0 * y0 / a + (y1 - b * y0 / a) ** 2 / schur
+
+
+def _motion_noise(dv, rel, dt):
+    """Process noise of the soil's unmodelled dynamics over one step: the velocity change
+    the model gives the soil and sub-soil masses (dv, m/s: their acceleration at the step's
+    start times dt, the same in a re-run whatever the cached discretisation) is uncertain by
+    ``rel`` of itself (their mass ratio and sub-soil damping are priors, not estimated:
+    doc/estimator.md "Honest uncertainties"), the position by half a step of it. Nil at
+    rest."""
+    q = np.zeros((NX, NX))
+    for i in (1, 2):
+        v = (rel * float(dv[i])) ** 2
+        q[i, i] = v * dt * dt / 4.0
+        q[i, i + 3] = q[i + 3, i] = v * dt / 2.0
+        q[i + 3, i + 3] = v
+    return q
 
 
 @dataclass(frozen=True)
@@ -122,6 +140,10 @@ class SoilStiffnessEKF:
         #: While True the updates leave ln K and the mass scale as they are (see update).
         self.hold_parameters = False
         self._steps = 0
+        self._unloaded = False
+        #: The filter's time (s, the sum of its steps) and the last pressure input (kPa, s).
+        self._time_s = 0.0
+        self._pressure_input = None
         self._health = Consistency()
         self._config = config
         self._pressure_kpa = config.pressure_kpa
@@ -150,12 +172,37 @@ class SoilStiffnessEKF:
         self._set_priors()
 
     def set_tyre_pressure(self, pressure_kpa):
-        """Take Kt, Ct (and the patch-dependent Ms, Mss, Cs) at a measured tyre pressure."""
+        """Take Kt, Ct (and the patch-dependent Ms, Mss, Cs) at a measured tyre pressure.
+
+        ``pressure_kpa`` is the measured pressure low-passed with the time constant
+        ``config.pressure_input_lag_s`` (the estimator node's ``pressure_time_constant_s``):
+        the filter takes the pressure that low-pass lags, y + tau dy/dt (the inverse of a
+        first-order lag, dy/dt from this call and the previous one over the filter's own
+        time). Uncompensated, a CTIS ramp of 10 kPa/s leaves Kt 1.5 % high behind a 0.5 s
+        low-pass, and the filter reads the tyre's excess force as a 1.4 % stiffer soil at 7
+        times its sigma (bench/bench_estimator.py, the deflation row).
+        """
         tyre = self._config.tyre
-        p = min(max(float(pressure_kpa), tyre.pressure_min_kpa), tyre.pressure_max_kpa)
+        y, tau = float(pressure_kpa), self._config.pressure_input_lag_s
+        rate = 0.0
+        if self._pressure_input is not None and self._time_s > self._pressure_input[1]:
+            rate = (y - self._pressure_input[0]) / (self._time_s - self._pressure_input[1])
+        self._pressure_input = (y, self._time_s)
+        p = min(max(y + tau * rate, tyre.pressure_min_kpa), tyre.pressure_max_kpa)
         if abs(p - self._pressure_kpa) > 1e-9:
             self._pressure_kpa = p
+            theta_before = math.log(self.model.nominal_stiffness)
             self._set_priors()
+            self._pressure_moved(math.log(self.model.nominal_stiffness) - theta_before)
+
+    def _pressure_moved(self, d_theta_nominal):
+        """K_soil follows the contact patch (doc/model.md §3): shift ln K by the nominal
+        profile's change at the new pressure and widen its variance by the spread of that
+        change over the soils (``pressure_stiffness_spread`` times it: the soil's own n is
+        not the nominal's, doc/estimator.md "Honest uncertainties")."""
+        ekf = self._ekf
+        ekf.x[6] += d_theta_nominal
+        ekf.P[6, 6] += (self._config.pressure_stiffness_spread * d_theta_nominal) ** 2
 
     def _set_priors(self):
         #: The augmented model at the current configuration and tyre pressure.
@@ -237,11 +284,13 @@ class SoilStiffnessEKF:
         re-runs included)."""
         ekf = self._ekf
         return (ekf.x.copy(), ekf.P.copy(), self._steps, self._last_load, dict(self._last_z),
-                self.valid, self._health.snapshot())
+                self.valid, self._health.snapshot(), self._unloaded, self._time_s,
+                self._pressure_input)
 
     def restore(self, snap):
         """Go back to a :meth:`snapshot` (the model, noise and gating stay the current)."""
-        x, p, self._steps, self._last_load, last_z, self.valid, health = snap
+        (x, p, self._steps, self._last_load, last_z, self.valid, health, self._unloaded,
+         self._time_s, self._pressure_input) = snap
         self._ekf.x, self._ekf.P = x.copy(), p.copy()
         self._last_z = dict(last_z)
         self._health.restore(health)
@@ -314,6 +363,11 @@ class SoilStiffnessEKF:
                                  'not finite')
         u = np.array([load_n, force_n])
         self._last_load = load_n
+        # Unloaded, the soil's stiffness leaves no trace in the measurements (the sinkage
+        # F/K is nil); the load sensor's noise, taken as a load by the model, would
+        # otherwise be read as information on K (doc/estimator.md "Honest uncertainties").
+        self._unloaded = abs(load_n) < self._config.unloaded_fraction * \
+            self._config.nominal_load_n
         x = self._ekf.x
         ad, bd, dad_t, dbd_t, dad_m, dbd_m = self.model.transition(dt, x[6], x[7], contact)
         jac = np.eye(NX)
@@ -325,9 +379,28 @@ class SoilStiffnessEKF:
         nxt[:6] = ad @ xm + bd @ u
         self._next = nxt
         self._ekf.F = jac
-        self._ekf.Q = self._process_noise(dt, contact)
+        q = self._process_noise(dt, contact)
+        rel = self._config.dynamics_rel_sigma
+        if rel > 0.0:
+            acc = self.model.acceleration(xm, u, x[6], x[7], contact)
+            q = q + _motion_noise(acc * dt, rel, dt)
+        p_tt = self._ekf.P[6, 6]
+        if p_tt > SECOND_ORDER_VARIANCE:
+            # Second-order EKF term (Athans, Wishner & Bertolini 1968; Bar-Shalom et al. 2001
+            # sec. 10.3) of the scalar parameter ln K: the transition's curvature in it,
+            # f_tt = d2(Ad x + Bd u)/dtheta2, adds the variance of f_tt dtheta^2 / 2,
+            # f_tt f_tt^T P_tt^2 / 2. Large while ln K is far from known (a new soil), nil
+            # once it is. Measured on dense sand (K 12.6 times the prior), 3 s run: it
+            # halves the samples above the NEES bound after the load step (12.8 -> 6.2 %);
+            # the rest is the first-order linearisation's (doc/estimator.md).
+            d2a, d2b = self.model.second_derivative(dt, x[6], x[7], contact)
+            f_tt = d2a @ xm + d2b @ u
+            q = q.copy()
+            q[:6, :6] += 0.5 * np.outer(f_tt, f_tt) * p_tt * p_tt
+        self._ekf.Q = q
         self._ekf.predict(u)
         self._steps += 1
+        self._time_s += dt
         self._check_health()
 
     def _process_noise(self, dt, contact=True):
@@ -413,7 +486,7 @@ class SoilStiffnessEKF:
             forced = True
         self._health.accept(sensor)
         p = self._ekf.P
-        if self.hold_parameters:
+        if self.hold_parameters or self._unloaded:
             # ln K and the mass scale held (consider parameters, as mu below): after a
             # phase the model does not describe (a touch-down), its transient must not be
             # read as a soil change.

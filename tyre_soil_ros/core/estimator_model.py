@@ -112,6 +112,26 @@ class AugmentedModel:
         m[:6, 6:] = (bw + em * bs) * dt
         return expm(m)[:6]
 
+    def acceleration(self, x, u, theta, mu, contact=True):
+        """Accelerations [Zw'', Zs'', Zss''] of the model at the mechanical state x (6) and
+        the inputs u: the lower rows of A(theta, mu) x + B(mu) u (no discretisation)."""
+        aw, as0, as1, bw, bs = self._parts[contact]
+        em = math.exp(-mu)
+        return ((aw[3:] + em * (as0[3:] + math.exp(theta) * as1[3:])) @ x
+                + (bw[3:] + em * bs[3:]) @ u)
+
+    def second_derivative(self, dt, theta, mu, contact=True):
+        """(d2Ad/dtheta2, d2Bd/dtheta2) at (theta, mu): central differences of the exact ZOH
+        (step 0.01, error 1e-4 relative). For the second-order term of the prediction
+        (``SoilStiffnessEKF.predict``), needed only while ln K is uncertain (the first tenths
+        of a second on a new soil), so not cached: a re-run from a late measurement repeats
+        it exactly."""
+        h = 1e-2
+        d2 = (self.zoh(dt, theta + h, mu, contact) - 2.0 * self.zoh(dt, theta, mu, contact)
+              + self.zoh(dt, theta - h, mu, contact)) / (h * h)
+        self._counters['second_order_steps'] = self._counters.get('second_order_steps', 0) + 1
+        return d2[:, :6], d2[:, 6:]
+
     def reference_bd(self, dt, contact=True):
         """Bd of the cached discretisation of step dt (at its reference theta, mu; call after
         :meth:`transition` for that dt): the same array object until it is refreshed."""
