@@ -363,6 +363,11 @@ def test_reset_parameters_and_restart(rig):
     assert front.set({'initial_log_stiffness_sigma': 2.0}) is None
     assert front.filter.config.initial_log_stiffness_sigma == 2.0
     assert front.filter_time_ns is not None
+    # The filter undoes the low-pass the node applies, so it follows its time constant.
+    assert front.filter.config.pressure_input_lag_s == DEFAULTS['pressure_time_constant_s']
+    assert front.set({'pressure_time_constant_s': 1.25}) is None
+    assert front.filter.config.pressure_input_lag_s == 1.25
+    assert front.filter_time_ns is not None
     # A new nominal profile re-initialises the filter with its priors.
     line = front.set({'nominal_profile': 'lete_sand'})
     assert line == 'estimator re-initialised: nominal_profile changed'

@@ -183,7 +183,8 @@ class EstimatorFrontEnd:
             self.filter.set_noise(build_noise(v))
         if any(k in changed for k in GATING_KEYS):
             self.filter.set_gating(build_gating(v))
-        if any(k in changed for k in PRIOR_KEYS):
+        # The filter undoes the pressure low-pass it is given, so it follows its time constant.
+        if any(k in changed for k in PRIOR_KEYS + ('pressure_time_constant_s',)):
             self.filter.set_config(build_config(v, self.library))
         return None
 

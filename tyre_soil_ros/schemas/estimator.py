@@ -177,4 +177,5 @@ def build_config(v, library):
     return EstimatorConfig(
         soil=library[name], tyre=TYRES[v['tyre']], nominal_load_n=v['nominal_load_n'],
         pressure_kpa=v['nominal_pressure_kpa'], options=options, noise=build_noise(v),
-        gating=build_gating(v), **{key: float(v[key]) for key in PRIOR_KEYS})
+        gating=build_gating(v), pressure_input_lag_s=float(v['pressure_time_constant_s']),
+        **{key: float(v[key]) for key in PRIOR_KEYS})
