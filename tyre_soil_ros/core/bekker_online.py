@@ -20,6 +20,16 @@ taken as a sample ("steady") when all of these hold (:class:`SteadyRule`):
 * at most one sample per ``period_s`` (0.05 s): consecutive estimates are strongly
   correlated, and the fit's sample sigma is the sensors' (0.7 mm), not the filter's.
 
+A new soil under the wheel restarts the fit: besides the estimator's own model changes and
+resets, a run of ``change_samples`` consecutive steady samples (5 [assumption]: a quarter
+of a second at the default period, longer than a single outlier, shorter than the settling
+after a change) each more than ``change_sigmas`` (4 [assumption]: a false alarm of a
+Gaussian sample about 6e-5, to the power of the run) from the fit's prediction
+(``SoilFit.deviation``) is a soil the fit does not describe: the fit restarts from that run
+(counted in ``soil_changes`` and ``resets``). This is how a change the filter follows by
+its stiffness walk alone (no model change) still renews k and n. Only a fit of
+``min_samples`` samples judges.
+
 n is the nominal profile's, flagged, until the pressures sampled span
 ``SoilFitConfig.min_pressure_span_kpa`` (30 kPa) and the fitted n is certain enough; k is
 valid once ``min_samples`` samples are in (with the nominal n until then).
@@ -42,6 +52,8 @@ class SteadyRule:
     max_load_change: float = 0.02
     min_sinkage_m: float = 1e-3
     min_samples: int = 20
+    change_sigmas: float = 4.0
+    change_samples: int = 5
 
     def __post_init__(self):
         check('SteadyRule', 'period_s', self.period_s, 0.0, 3600.0, low_open=True)
@@ -51,6 +63,8 @@ class SteadyRule:
         check('SteadyRule', 'max_load_change', self.max_load_change, 0.0, 1.0, low_open=True)
         check('SteadyRule', 'min_sinkage_m', self.min_sinkage_m, 0.0, 1.0)
         check('SteadyRule', 'min_samples', self.min_samples, 1, 1e9)
+        check('SteadyRule', 'change_sigmas', self.change_sigmas, 0.0, 1e6, low_open=True)
+        check('SteadyRule', 'change_samples', self.change_samples, 1, 1e9)
 
 
 @dataclass(frozen=True)
@@ -76,12 +90,14 @@ class BekkerOnline:
         self.rule = rule or SteadyRule()
         self.fit = SoilFit(nominal=nominal, tyre=tyre, config=fit_config or SoilFitConfig())
         self.resets = 0
+        self.soil_changes = 0
         self._clear()
 
     def _clear(self):
         self.fit.reset()
         self._last_ns = None
         self._new = None
+        self._run = []              # consecutive samples the fit does not explain
 
     def reset(self):
         """Forget every sample (a new soil: a model change, a reset); counted."""
@@ -111,8 +127,21 @@ class BekkerOnline:
             return 'too_shallow'
         if not all(map(math.isfinite, (sinkage_m, pressure_kpa, load_n))):
             return 'unusable'
-        self.fit.add(pressure_kpa, load_n, sinkage_m)
+        sample = (pressure_kpa, load_n, sinkage_m)
         self._last_ns = t_ns
+        if self.fit.samples >= rule.min_samples and \
+                self.fit.deviation(*sample) > rule.change_sigmas:
+            self._run.append(sample)
+            if len(self._run) < rule.change_samples:
+                return 'unexplained'
+            run = self._run
+            self.reset()
+            self.soil_changes += 1
+            self._last_ns = t_ns
+            for earlier in run[:-1]:
+                self.fit.add(*earlier)
+        self._run = []
+        self.fit.add(*sample)
         self._new = t_ns
         return None
 

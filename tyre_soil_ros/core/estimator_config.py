@@ -14,6 +14,7 @@ from scipy.stats import chi2
 from .errors import ParameterError
 from .params import check, Soil, Tyre
 from .soil import identify, IdentificationOptions
+from .soil_fit import LAW_SPREAD
 
 #: A soil whose static sinkage is below this leaves K unidentifiable (about three sigmas of the
 #: raw sinkage Zw - delta of two 0.5 mm sensors): left out of :func:`library_spread`.
@@ -162,7 +163,7 @@ class EstimatorConfig:
     unloaded_fraction: float = 0.1
     pressure_input_lag_s: float = 0.5
     dynamics_rel_sigma: float = 0.32
-    pressure_stiffness_spread: float = 0.69
+    pressure_stiffness_spread: float = LAW_SPREAD
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)

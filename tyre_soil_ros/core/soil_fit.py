@@ -23,6 +23,12 @@ Uncertainties: the covariance of (alpha, beta) is the weighted least-squares one
 by the reduced chi-square of the residuals when that exceeds 1 (the Birge ratio: the
 samples scatter more than their stated sigma, e.g. correlated estimator errors), never
 scaled down. sigma_k follows by first-order propagation, ln k = -alpha/beta.
+
+A soil change: :meth:`SoilFit.deviation` is a new sample's distance from the fit's
+prediction in standard deviations (the prediction's, the sample's, and while n is the
+nominal profile's, the spread of the library's pressure laws, :data:`LAW_SPREAD`, over the
+sample's distance in ln q from the fitted ones); ``core.bekker_online`` starts a new fit on
+a run of samples that the current one does not explain.
 """
 
 from dataclasses import dataclass, field, replace
@@ -34,6 +40,13 @@ from .errors import ParameterError
 from .params import check, FEDA, Soil, Tyre
 from .soil import contact_length
 from .tyre_model import table_stiffness
+
+
+#: The RMS of n_nominal / n - 1 over the soil library's passable soils with an identifiable
+#: sinkage, around ``paper_loose_sand`` at the FEDA tyre's 276 kPa and 16 929 N
+#: (``core.estimator_config.library_spread``'s ``'pressure_law'``; tested): how far a soil's
+#: 1/n may lie from the nominal's, relative.
+LAW_SPREAD = 0.69
 
 
 @dataclass(frozen=True)
@@ -205,6 +218,22 @@ class SoilFit:
             samples=self._count, pressure_span_kpa=span, alpha=float(alpha),
             beta=float(beta), covariance=tuple(tuple(float(v) for v in r) for r in cov),
             chi2_reduced=float(red))
+
+    def deviation(self, pressure_kpa, load_n, sinkage_m, sigma_m=None):
+        """|ln z - its prediction| of a sample, in standard deviations: the prediction's
+        (the fit's covariance), the sample's (``sigma_m`` / z, scaled by the fit's reduced
+        chi-square when above 1) and, while n is the nominal's, :data:`LAW_SPREAD` of beta
+        times the sample's distance in ln q from the samples' weighted mean (ParameterError
+        before the first sample)."""
+        est = self.estimate()
+        x = math.log(float(ground_pressure_pa(self.tyre, pressure_kpa, load_n)))
+        ln_z, sd = est.predict_log_sinkage(math.exp(x))
+        z = max(float(sinkage_m), self.config.min_sinkage_m)
+        sigma = self.config.sinkage_sigma_m if sigma_m is None else sigma_m
+        var = float(sd) ** 2 + max(1.0, est.chi2_reduced) * (sigma / z) ** 2
+        if not est.n_identified:
+            var += (LAW_SPREAD * est.beta * (x - self._s[1] / self._s[0])) ** 2
+        return abs(math.log(z) - float(ln_z)) / math.sqrt(var)
 
     def predict_sinkage_m(self, pressure_kpa, load_n):
         """Predicted steady sinkage (m) at pressures (kPa, scalar or array) under a load."""

@@ -611,7 +611,8 @@ class EstimatorFrontEnd:
         values.update({'bekker_samples': b.samples if b else 0,
                        'bekker_k': b.k if b else 0.0, 'bekker_n': b.n if b else 0.0,
                        'bekker_n_identified': bool(b and b.n_identified),
-                       'bekker_resets': self.bekker.resets})
+                       'bekker_resets': self.bekker.resets,
+                       'bekker_soil_changes': self.bekker.soil_changes})
         for why, count in sorted(self.bekker_skipped.items()):
             values[f'bekker_skipped_{why}'] = count
         values.update(parameters or {})
