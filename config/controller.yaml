@@ -30,6 +30,7 @@ controller:
     pressure_rate_kpa_per_s: 10.0           # kPa/s
     nominal_load_n: 16929.0                 # N
     estimate_timeout_s: 0.2                 # s
+    max_estimate_age_s: 0.0                 # s
     watchdog_period_s: 0.05                 # s; read-only
     latency_warn_s: 0.04                    # s
     stamp_tolerance_s: 0.0005               # s

@@ -260,6 +260,56 @@ def test_safe_state_within_timeout_plus_period_and_bumpless_resume(actuation):
     assert not loop.safe and loop.safe_entries == 1
 
 
+@pytest.mark.parametrize('actuation', ['force', 'pressure'])
+def test_lagged_estimates_keep_the_loop_closed_and_their_stop_holds_it(actuation):
+    """Liveness is judged on arrival: estimates arriving 0.3 s after their stamps (a lagging
+    sensor link the estimator re-runs from its history) are answered, at the stamp
+    differences, and the watchdog never holds while they keep arriving; once they stop, the
+    safe state comes within estimate_timeout_s + one watchdog period of the last arrival.
+    Which ages are answered is max_estimate_age_s (0: by actuation)."""
+    from tyre_soil_ros.schemas.controller import AUTO_MAX_ESTIMATE_AGE_S
+    loop = make_loop(actuation=actuation)
+    loop.pressure(276.0)
+    assert loop.max_age_ns('estimate') == AUTO_MAX_ESTIMATE_AGE_S[actuation] * NS
+    assert make_loop(actuation=actuation, max_estimate_age_s=0.4).max_age_ns('estimate') \
+        == 400 * MS
+    lag, period = 300 * MS, 50 * MS
+    t = T0
+    closed(loop, t)
+    for k in range(1, 13):                     # 0.3 s of estimates at 40 Hz, 0.3 s late
+        t = T0 + k * 25 * MS
+        out = answer(loop, t, now_ns=t + lag)
+        assert outputs(loop.watchdog(t + lag)) == [] and not loop.safe
+    # dt is the stamp difference (25 ms): Ki e dt per step (force actuation; with pressure
+    # actuation the output limits follow the CTIS rate).
+    nxt = outputs(pair(loop, t + 25 * MS, now_ns=t + 25 * MS + lag))[0]
+    if actuation == 'force':
+        assert nxt.force_n - out.force_n == pytest.approx(KI * E * 0.025, rel=1e-9)
+    else:
+        assert nxt.pressure_kpa != out.pressure_kpa          # still controlling
+    arrived = t + 25 * MS + lag
+    assert loop.estimate_age_ns == lag
+    tick = arrived - arrived % period + period
+    while not loop.safe:
+        loop.watchdog(tick)
+        tick += period
+    entered = tick - period
+    assert 200 * MS < entered - arrived <= 200 * MS + period
+    assert loop.safe_reason == 'stale_estimate'
+
+
+def test_the_age_bound_by_actuation_covers_the_estimators_history():
+    """max_estimate_age_s 0 (by actuation): with pressure actuation an estimate as old as the
+    estimator's history_length_s (the lag it re-runs and stays valid through) is answered;
+    with force actuation only what the shipped gains' 163 ms delay margin allows
+    (test_tuning.py)."""
+    from tyre_soil_ros.schemas import estimator
+    from tyre_soil_ros.schemas.controller import AUTO_MAX_ESTIMATE_AGE_S
+    history = next(p.default for p in estimator.SCHEMA if p.name == 'history_length_s')
+    assert history < AUTO_MAX_ESTIMATE_AGE_S['pressure'] < 0.70
+    assert AUTO_MAX_ESTIMATE_AGE_S['force'] < 0.163
+
+
 def test_a_safe_state_entered_again_while_safe_is_not_a_new_entry():
     loop = make_loop()
     closed(loop, T0)

@@ -11,9 +11,9 @@ import pytest
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ros_helpers import Peer
-from test_robustness_faults import (alive_or_fail, diag_summary, relay_command, remap,
-                                    set_params, start)
-from test_robustness_inputs import Diagnostics, stamp_ns
+from test_robustness_faults import (alive_or_fail, diag_summary, kill9, relay_command, remap,
+                                    set_params, start, Watch)
+from test_robustness_inputs import Diagnostics, stamp_ns, STATE
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import loop_commands
 
@@ -78,11 +78,90 @@ def test_latency_stepped_up_to_half_a_second_keeps_the_estimates_valid_and_accur
     assert 0.45 <= float(est['estimate_age_s']) <= 0.75, summary
 
 
-def loop_config():
+def loop_config(**kwargs):
     """Simulator and estimator (no controller: the estimator is under test) on the paper
     plant, constant load, the estimator's nominal soil."""
-    return loop_commands(soil='paper_loose_sand', plant='paper', actuation='none',
-                         scenario='constant')
+    base = dict(soil='paper_loose_sand', plant='paper', actuation='none', scenario='constant')
+    base.update(kwargs)
+    return loop_commands(**base)
+
+
+#: The controller's defaults (config/controller.yaml): the liveness timeout and the watchdog
+#: period; the age bound of pressure actuation (schemas/controller.py).
+ESTIMATE_TIMEOUT_S, WATCHDOG_PERIOD_S, PRESSURE_MAX_AGE_S = 0.2, 0.05, 0.6
+LAG_S = 0.3
+
+
+def age_ms(diag):
+    """The age of the last estimate the controller answered (ms), 0 before one."""
+    value = diag.get('controller', 'estimate_age_ms')
+    return 0.0 if value in (None, 'None') else float(value)
+
+
+def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domain_id,
+                                                                           tmp_path):
+    """Pressure plant, pressure actuation, loose sand: the sensor link's latency steps from 0
+    to 0.3 s. The estimates stay valid (the estimator re-runs the late measurements) and the
+    controller keeps answering them, 0.3 s old, and keeps deflating the tyre: its liveness
+    check is on their arrival, and 0.3 s is inside the age it answers with pressure
+    actuation. Then the estimates stop (kill -9 of the estimator): the safe state comes
+    within estimate_timeout_s + one watchdog period of the last arrival."""
+    base = loop_config(plant='pressure', actuation='pressure')
+    commands = {'relay': relay_command(SENSORS, 'relay', seed=5),
+                'simulator': base['simulator'],
+                'estimator': remap(base['estimator'], SENSORS),
+                'controller': base['controller']}
+    with Peer(domain_id) as peer:
+        w = Watch(peer)
+        loop = start(tmp_path, domain_id, commands, 'lag_control')
+        try:
+            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            set_params(peer, 'relay', delay_s=LAG_S)
+            # The lag has reached the controller once it answers estimates that old (the
+            # step itself: the estimator forecasts the gap, and the late estimates are older
+            # than the forecasts answered, so the loop may hold for up to the lag once).
+            alive_or_fail(peer, loop, lambda: age_ms(w.diag) >= 0.8e3 * LAG_S, 30.0,
+                          'the lag at the controller', w)
+            lagged = w.diag.fresh(peer, 'controller')
+            n0 = len(w.state)
+            peer.spin_for(4.0)
+            during = w.diag.fresh(peer, 'controller')
+            n1 = len(w.state)
+            alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
+            kill9(loop, 'estimator')
+            assert peer.spin_until(lambda: w.safe() and len(w.state) > n1 + 5, 10.0), \
+                'controller not in its safe state'
+            peer.spin_for(0.5)
+            safe_diag = w.diag.fresh(peer, 'controller')
+        finally:
+            loop.stop()
+    w.check_outputs()
+    summary = {'lagged': lagged, 'during': during, 'safe': safe_diag}
+    phase = w.state[n0:n1]
+    closed = [m for m in phase if m.position[STATE['safe_state']] == 0.0]
+    # Controlling, not holding: the state messages of the 4 s answer estimates (at least 90 %
+    # of them: a process stalled for longer than the timeout on a loaded machine is a hold
+    # too, rightly; before the liveness check was on arrival, none did), and the setpoint
+    # keeps deflating the tyre (loose sand: 276 kPa towards ~110 kPa at 10 kPa/s).
+    assert len(phase) > 200 and len(closed) >= 0.9 * len(phase), \
+        (len(closed), len(phase), summary)
+    assert during['safe_state'] == 'False', summary
+    setpoint = [m.position[STATE['pressure_setpoint']] for m in closed]
+    assert setpoint[0] - setpoint[-1] > 10e3, (setpoint[0], setpoint[-1])
+    ages = float(during['estimate_age_ms']), float(during['estimate_age_max_ms'])
+    assert 0.8e3 * LAG_S <= ages[0] and ages[1] < 1e3 * PRESSURE_MAX_AGE_S, summary
+    # The stop: from the last answered estimate's stamp to the first hold, its age at its
+    # arrival plus the timeout, plus at most one watchdog period (+30 ms of timer jitter).
+    last_closed = max(i for i, m in enumerate(w.state)
+                      if m.position[STATE['safe_state']] == 0.0)
+    gap = (stamp_ns(w.state[last_closed + 1]) - stamp_ns(w.state[last_closed])) / NS
+    age = float(safe_diag['estimate_age_ms']) / 1e3
+    print(f'lag {LAG_S} s: {len(closed)} of {len(phase)} commands in 4 s closed; age '
+          f'{ages[0]:.0f} ms (max {ages[1]:.0f}); estimates stop: hold {gap:.3f} s after '
+          f'the last stamp, {gap - age:.3f} s after its arrival')
+    assert ESTIMATE_TIMEOUT_S <= gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, \
+        (gap, age, summary)
+    assert safe_diag['safe_reason'] == 'stale_estimate', summary
 
 
 def diag_summary_of(diag):

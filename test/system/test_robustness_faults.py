@@ -127,6 +127,14 @@ class Watch:
         assert np.all((p >= 100e3) & (p <= 700e3))
 
 
+def closed_for(watch, start, seconds, count):
+    """The controller state messages since index ``start`` span ``seconds`` of stamps and
+    ``count`` of them are closed-loop answers (not the safe state)."""
+    s = watch.state[start:]
+    closed = sum(m.position[STATE['safe_state']] == 0.0 for m in s)
+    return len(s) > 1 and (stamp_ns(s[-1]) - stamp_ns(s[0])) / NS >= seconds and closed >= count
+
+
 def loop_config(**kwargs):
     base = dict(soil='paper_loose_sand', plant='paper', actuation='force', scenario='constant')
     base.update(kwargs)
@@ -153,13 +161,19 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
         try:
             alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
             n0 = len(w.state)
-            peer.spin_for(5.0)          # the force loop settles in ~2.6 s (doc/controller.md)
+            # 5 s of closed loop (the force loop settles in ~2.6 s, doc/controller.md) and the
+            # commands the checks below need: on a loaded machine the Peer, spinning in
+            # Python, receives fewer of them per second, so it waits for them (at least 200,
+            # a fifth of the nominal 1000; 60 s is twelve times the 5 s).
+            alive_or_fail(peer, loop, lambda: closed_for(w, n0, 5.0, 200), 60.0,
+                          '5 s and 200 closed-loop commands', w)
             relay = w.diag.fresh(peer, 'relay_sensors')
             ctl = w.diag.fresh(peer, 'controller')
             n1 = len(w.state)
             # Duplicated and reordered estimates (20 % each) for 2 s: still closed.
             set_params(peer, 'relay_estimates', duplicate=0.2, reorder=0.2)
-            peer.spin_for(2.0)
+            alive_or_fail(peer, loop, lambda: closed_for(w, n1, 2.0, 150), 60.0,
+                          '2 s and 150 closed-loop commands with duplicates', w)
             dup_relay = w.diag.fresh(peer, 'relay_estimates')
             dup_ctl = w.diag.fresh(peer, 'controller')
             n2 = len(w.state)
@@ -195,7 +209,7 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
     first = min(stamp_ns(w.sinkage[0]), stamp_ns(w.deflection[0]))   # the Peer's discovery
     closed = [m for m in w.state[n0:n1] if m.position[STATE['safe_state']] == 0.0
               and stamp_ns(m) > first]
-    assert len(closed) > 100, f'{len(closed)} closed-loop commands in 5 s'
+    assert len(closed) > 100, f'{len(closed)} closed-loop commands in 5 s; {ctl}'
     stamps = [stamp_ns(m) for m in closed]
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
     checked = 0
@@ -226,12 +240,15 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
     phase = [stamp_ns(m) for m in w.state[n1:n2] if m.position[STATE['safe_state']] == 0.0]
     assert len(phase) > 100 and all(b > a for a, b in zip(phase, phase[1:]))
     # 100 % drop: the first safe-state message comes within the estimate timeout plus one
-    # watchdog period of the last answered estimate's stamp (+ 30 ms for timer jitter).
+    # watchdog period of the last answered estimate's arrival (+ 30 ms for timer jitter):
+    # of its stamp plus its age when it arrived (the controller reports that age).
     last_closed = max(i for i, m in enumerate(w.state)
                       if m.position[STATE['safe_state']] == 0.0)
     first_safe = w.state[last_closed + 1]
     gap = (stamp_ns(first_safe) - stamp_ns(w.state[last_closed])) / NS
-    assert ESTIMATE_TIMEOUT_S <= gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, gap
+    age = float(safe_diag['estimate_age_ms']) / 1e3
+    assert ESTIMATE_TIMEOUT_S <= gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, \
+        (gap, age)
     after = [m for m in w.state[last_closed + 1:]]
     assert all(m.position[STATE['output']] == 0.0 for m in after), 'force not zero'
     held = [m.position[STATE['pressure_setpoint']] for m in after]
@@ -245,10 +262,11 @@ def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
     """Relay L delays the links estimator -> controller and controller -> simulator, relay S
     the estimator's measurements. Messages keep their stamps, so a late one is old:
 
-    * L 0.3 s: the controller rejects the estimates as stale (timeout 0.2 s): safe state;
+    * L 0.3 s: the controller rejects the estimates as too old (force actuation answers up
+      to 0.15 s, inside the force loop's delay margin): none answered for 0.2 s, safe state;
     * L 0.7 s: the simulator also rejects the commands (timeout 0.5 s): watchdog, passive;
-    * S 0.3 s: the estimator's filter clock has run on (predict-only through the gap), the
-      late measurements are out of order, the estimates are flagged invalid: safe state;
+    * S 0.3 s: the estimator re-runs the late measurements and stays valid, but its
+      estimates are 0.3 s old, too old for the force loop: safe state;
     * S 1.5 s: the measurements are beyond max_stamp_age_s (1 s): rejected as stale;
     * no delay: the loop closes again.
     """
@@ -294,7 +312,8 @@ def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
     assert phases['L0.7']['simulator']['force_command_watchdog'] == 'timeout'
     assert phases['L0.7']['simulator']['_level'] == 1
     # S 0.3 s: the estimator re-runs the late measurements from its history (0.5 s) and
-    # stays valid, but its estimates are 0.3 s old, stale for the controller: safe state.
+    # stays valid, but its estimates are 0.3 s old, older than the force loop answers (0.15
+    # s, schemas/controller.py; the pressure loop answers them: test_lagged_inputs.py).
     assert phases['S0.3']['safe']
     assert phases['S0.3']['estimator']['valid'] == 'True'
     assert phases['S0.3']['controller']['safe_reason'] == 'stale_estimate'
@@ -368,14 +387,17 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
                          'estimator', next((m for m in w.sinkage if stamp_ns(m) > t_restart),
                                            None))
     # Hold: the first safe message after the kill comes within timeout + period (+30 ms
-    # jitter) of the last answer before it (messages of one publisher arrive in order).
+    # jitter) of the arrival of the last answer before it, its stamp plus its age then
+    # (messages of one publisher arrive in order).
     flag = STATE['safe_state']
     first_safe = next(i for i, m in enumerate(w.state)
                       if m.position[flag] == 1.0 and stamp_ns(m) > t_kill)
     last = max(i for i in range(first_safe) if w.state[i].position[flag] == 0.0)
     gap = (stamp_ns(w.state[first_safe]) - stamp_ns(w.state[last])) / NS
-    assert gap <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (
-        f'{gap:.3f} s from the last answer to the first hold; (stamp - kill s, safe) around '
+    age = float(safe_diag['estimate_age_ms']) / 1e3
+    assert gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (
+        f'{gap:.3f} s from the last answer (age {age:.3f} s) to the first hold; '
+        '(stamp - kill s, safe) around '
         'them: ' + str([(round((stamp_ns(m) - t_kill) / NS, 3), m.position[flag])
                         for m in w.state[max(last - 3, 0):first_safe + 2]]))
     safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]

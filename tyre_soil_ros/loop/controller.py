@@ -17,7 +17,14 @@ is newer than the last one answered, one PID step is taken with dt = the stamp d
 (the watchdog period for the first step or after a gap longer than ``estimate_timeout_s``).
 In ``target`` mode only the sinkage estimate is needed.
 
-Safe state: an estimate older than ``estimate_timeout_s`` (:meth:`ControllerLoop.watchdog`),
+Freshness: the node refuses an estimate stamped more than ``max_estimate_age_s`` before its
+clock (``stale_stamp``; :func:`~tyre_soil_ros.schemas.controller.max_estimate_age_s`, by
+actuation: the latency the loop may answer). The liveness of the estimates is judged on their
+arrival: an estimate stream whose latency grew (a lagging sensor link the estimator re-runs
+from its history, its estimates still valid) keeps the loop closed, one that stops does not.
+
+Safe state: no valid estimate answered for ``estimate_timeout_s`` of the node clock
+(:meth:`ControllerLoop.watchdog`), an estimate
 flagged invalid, non-finite or out of range, or no estimate yet at start-up -> zero force and
 the last valid pressure, stamped with the clock at each watchdog tick; on the next valid pair
 the controller resumes bumplessly (:meth:`SinkageController.resume`). It leaves the safe
@@ -39,7 +46,7 @@ from typing import List
 from ..core.actuator import ActuatorCheck
 from ..core.errors import ParameterError
 from ..core.pid import SinkageController
-from ..schemas.controller import build_config
+from ..schemas.controller import build_config, max_estimate_age_s
 from .actions import Event, Status  # noqa: F401 - part of this module's interface
 
 NS = 1_000_000_000
@@ -119,7 +126,8 @@ class ControllerLoop:
         # The last few estimates per topic, (stamp_ns, value, frame): a deflection estimate
         # processed after the next sinkage estimate still finds its partner.
         self.estimates = {key: deque(maxlen=PAIR_BUFFER) for key in ESTIMATES}
-        self._answered_ns = None
+        self._answered_ns = None            # stamp of the last estimate answered
+        self._answered_at_ns = None         # its arrival (node clock): the liveness
         self._last_valid_ns = None
         self.load_n = float(v['nominal_load_n'])
         self._load_ns = None
@@ -148,10 +156,11 @@ class ControllerLoop:
             self.ctrl.pid.set_manual(self.values['manual_force_n'])
 
     def max_age_ns(self, source):
-        """Oldest stamp (ns) accepted from ``source`` ('estimate', 'pressure',
-        'actuator_force')."""
-        name = 'estimate_timeout_s' if source == 'estimate' else 'load_timeout_s'
-        return int(self.values[name] * NS)
+        """Oldest stamp (ns, against the node clock) accepted from ``source`` ('estimate',
+        'pressure', 'actuator_force')."""
+        if source == 'estimate':
+            return int(max_estimate_age_s(self.values) * NS)
+        return int(self.values['load_timeout_s'] * NS)
 
     @property
     def checking(self):
@@ -282,12 +291,13 @@ class ControllerLoop:
                          'topic yet')
             self.safe_reason = 'no_plant'
             return []
-        timeout_ns = self.max_age_ns('estimate')
-        if self._answered_ns is None or stamp_ns - self._answered_ns > timeout_ns:
+        if self._answered_ns is None or \
+                stamp_ns - self._answered_ns > v['estimate_timeout_s'] * NS:
             dt = v['watchdog_period_s']   # first step (or after a gap): no history to use
         else:
             dt = (stamp_ns - self._answered_ns) / NS
         self._answered_ns = stamp_ns
+        self._answered_at_ns = now_ns
         self._last_valid_ns = stamp_ns
         self.estimate_age_ns = max(now_ns - stamp_ns, 0)
         self.estimate_age_max_ns = max(self.estimate_age_max_ns or 0, self.estimate_age_ns)
@@ -329,11 +339,11 @@ class ControllerLoop:
                             now_ns)
 
     def watchdog(self, now_ns):
-        """The staleness check at ``now_ns``: safe state if the last valid estimate is older
-        than ``estimate_timeout_s``; while safe, the hold again (the plant's command watchdog
-        keeps it)."""
-        if not self.safe and (self._last_valid_ns is None
-                              or now_ns - self._last_valid_ns > self.max_age_ns('estimate')):
+        """The staleness check at ``now_ns``: safe state if no valid estimate was answered
+        (arrived) within ``estimate_timeout_s``; while safe, the hold again (the plant's
+        command watchdog keeps it)."""
+        if not self.safe and (self._answered_at_ns is None or now_ns - self._answered_at_ns
+                              > self.values['estimate_timeout_s'] * NS):
             return self.enter_safe('stale_estimate', now_ns)
         if self.safe:
             return [self._hold(now_ns)]

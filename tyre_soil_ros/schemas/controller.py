@@ -50,8 +50,14 @@ SCHEMA = [
     Param('nominal_load_n', 16929.0, 'Load used by the mapping until sensors/load arrives',
           'N', 0.0, 1e6),
     # -- safety --------------------------------------------------------------------------
-    Param('estimate_timeout_s', 0.2, 'An estimate older than this is stale: safe state', 's',
-          1e-3, 60.0),
+    Param('estimate_timeout_s', 0.2, 'No valid estimate answered for this long (node clock, '
+          'from its arrival): stale, safe state; the estimator flags its own estimates invalid '
+          'when its sensors fall silent', 's', 1e-3, 60.0),
+    Param('max_estimate_age_s', 0.0, 'Estimates stamped older than this (against the node '
+          'clock) are refused (stale_stamp); 0: by actuation, force 0.15 s (inside the shipped '
+          "gains' 163-168 ms delay margin), pressure 0.6 s (the estimator's 0.5 s history of "
+          'lagged measurements, inside the 0.70 s delay margin of the CTIS loop)',
+          's', 0.0, 60.0),
     Param('watchdog_period_s', 0.05, 'Period of the staleness check (node clock)', 's', 1e-3,
           10.0, read_only=True),
     Param('latency_warn_s', 0.04, 'With force actuation, /diagnostics warns when an answered '
@@ -80,6 +86,23 @@ SCHEMA = [
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
           60.0, read_only=True),
 ]
+
+
+#: The age bound of ``max_estimate_age_s: 0`` per actuation (s). Force: below the 163 ms (dense
+#: sand) and 168 ms (loose sand) delay margin of the shipped force gains on the default plant
+#: (doc/controller.md, "Loop latency"): an older estimate would be answered where that loop is
+#: unstable. Pressure: the estimator's ``history_length_s`` (0.5 s: it re-runs measurements
+#: lagged that much and stays valid) plus 0.1 s for its own processing and the estimate's
+#: transport (0.50-0.52 s old at 0.5 s of sensor latency, test_lagged_inputs.py), inside the
+#: 0.70 s delay margin of the pressure loop with the shipped gains on loose sand (unbounded
+#: up to 2 s on dense sand; ``core.tuning.delay_margin(..., 'pressure', max_delay_s=2,
+#: duration_s=60, dt=0.005)``, 10 ms resolution).
+AUTO_MAX_ESTIMATE_AGE_S = {'force': 0.15, 'pressure': 0.6}
+
+
+def max_estimate_age_s(v):
+    """The oldest estimate (s, stamp against the node clock) answered with values ``v``."""
+    return v['max_estimate_age_s'] or AUTO_MAX_ESTIMATE_AGE_S[v['actuation']]
 
 
 def build_config(v):
