@@ -19,12 +19,21 @@ from repo_paths import REPO  # noqa: E402,F401
 # TEST_DOMAIN_BASE/TEST_DOMAIN_SPAN let parallel test runs use disjoint domain ranges.
 _BASE = int(os.environ.get('TEST_DOMAIN_BASE', '20'))
 _SPAN = int(os.environ.get('TEST_DOMAIN_SPAN', '82'))
+#: The largest domain ID whose DDS ports fit in 16 bits (ROS 2 docs, "The ROS_DOMAIN_ID").
+#: IDs above 101 have ports inside Linux's default ephemeral range (32768-60999), where another
+#: socket may hold one; Fast DDS then takes the next participant index, so they work.
+MAX_DOMAIN_ID = 232
+if not (0 <= _BASE and 1 <= _SPAN and _BASE + _SPAN - 1 <= MAX_DOMAIN_ID):
+    # Refused, not clamped: clamping merged every range above the limit into one domain, and
+    # test runs given disjoint ranges then talked to each other's nodes.
+    raise ValueError(f'TEST_DOMAIN_BASE={_BASE}, TEST_DOMAIN_SPAN={_SPAN}: the domain IDs '
+                     f'must lie in [0, {MAX_DOMAIN_ID}]')
 _DOMAINS = itertools.count(os.getpid() % _SPAN)
 
 
 def next_domain_id():
-    """A fresh ROS_DOMAIN_ID in [base, base + span) for each call (never above 101)."""
-    return min(_BASE + next(_DOMAINS) % _SPAN, 101)
+    """A fresh ROS_DOMAIN_ID in [base, base + span) for each call."""
+    return _BASE + next(_DOMAINS) % _SPAN
 
 
 def config_file(name):

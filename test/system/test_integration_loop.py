@@ -268,16 +268,21 @@ def test_two_namespaced_wheels_do_not_cross_talk(domain_id, tmp_path):
     assert '/sensors/wheel' not in names    # nothing leaked out of the namespaces
 
 
-NETNS = ('tsr_a', 'tsr_b')
+# Names of this test process (a suffix of its pid): test runs beside each other must not
+# delete each other's namespaces (interface names: at most 15 characters).
+_TAG = os.getpid() % 100000
+NETNS = (f'tsr_a{_TAG}', f'tsr_b{_TAG}')
+VETH = (f'tsrva{_TAG}', f'tsrvb{_TAG}')
 
 
 def _netns_available():
     if shutil.which('ip') is None or os.geteuid() != 0:
         return False
-    probe = subprocess.run(['ip', 'netns', 'add', 'tsr_probe'], capture_output=True)
+    name = f'tsr_probe{_TAG}'
+    probe = subprocess.run(['ip', 'netns', 'add', name], capture_output=True)
     if probe.returncode != 0:
         return False
-    subprocess.run(['ip', 'netns', 'del', 'tsr_probe'], capture_output=True)
+    subprocess.run(['ip', 'netns', 'del', name], capture_output=True)
     return True
 
 
@@ -295,10 +300,10 @@ def two_machines():
     try:
         sh('ip', 'netns', 'add', a)
         sh('ip', 'netns', 'add', b)
-        sh('ip', 'link', 'add', 'tsr_va', 'type', 'veth', 'peer', 'name', 'tsr_vb')
-        sh('ip', 'link', 'set', 'tsr_va', 'netns', a)
-        sh('ip', 'link', 'set', 'tsr_vb', 'netns', b)
-        for ns, dev, addr in ((a, 'tsr_va', '10.254.0.1/24'), (b, 'tsr_vb', '10.254.0.2/24')):
+        sh('ip', 'link', 'add', VETH[0], 'type', 'veth', 'peer', 'name', VETH[1])
+        sh('ip', 'link', 'set', VETH[0], 'netns', a)
+        sh('ip', 'link', 'set', VETH[1], 'netns', b)
+        for ns, dev, addr in ((a, VETH[0], '10.254.0.1/24'), (b, VETH[1], '10.254.0.2/24')):
             sh('ip', 'netns', 'exec', ns, 'ip', 'addr', 'add', addr, 'dev', dev)
             sh('ip', 'netns', 'exec', ns, 'ip', 'link', 'set', dev, 'up', 'multicast', 'on')
             sh('ip', 'netns', 'exec', ns, 'ip', 'link', 'set', 'lo', 'up')
