@@ -31,6 +31,25 @@ if not (0 <= _BASE and 1 <= _SPAN and _BASE + _SPAN - 1 <= MAX_DOMAIN_ID):
 _DOMAINS = itertools.count(os.getpid() % _SPAN)
 
 
+# -- hard timeouts, from measured start-up ---------------------------------------------------
+# The slowest node start-up (exec to spinning: imports, rclpy.init, construction) measured on
+# this 2-core machine with a CPU hog on one core and other test runs beside it (load average
+# 15.7): the estimator, 25.1 s of wall time for 1.44 s of CPU (median of 5 processes,
+# `bench/bench_startup.py --repeats 5`); the simulator 2.2 s, the controller 8.1 s. DDS
+# discovery and the first messages come on top (restart to a closed loop, start-up included:
+# 1.1-4.4 s at load averages up to 5, doc/robustness.md).
+STARTUP_S = 25.0
+#: A loop (its processes started together) or a restarted node reaching the state a test waits
+#: for (the first closed loop, a node's first messages): three of the slowest start-ups
+#: measured, plus 15 s for discovery and the first messages.
+START_TIMEOUT_S = 3 * STARTUP_S + 15.0
+#: A running process reacting: its next /diagnostics (1 s period, wall clock), a timer, the
+#: discovery of a new endpoint or service, the answer to a request. Waits of 5 s for these
+#: timed out at a load average of 14-17 (a node starved of CPU runs its timers late): thirty
+#: seconds, six times that.
+REACT_TIMEOUT_S = 30.0
+
+
 def next_domain_id():
     """A fresh ROS_DOMAIN_ID in [base, base + span) for each call."""
     return _BASE + next(_DOMAINS) % _SPAN

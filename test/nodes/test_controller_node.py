@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 import pytest
 
-from ros_helpers import config_file, InProcessNode, NodeProcess, Peer
+from ros_helpers import config_file, InProcessNode, NodeProcess, Peer, START_TIMEOUT_S
 from tyre_soil_ros import conversions as conv
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.controller_node import ControllerNode
@@ -316,7 +316,8 @@ def test_controller_executable_closes_and_opens(domain_id, tmp_path):
         force = peer.collect(*itf.FORCE_COMMAND)
         state = peer.collect(*itf.CONTROLLER_STATE)
         assert peer.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs)
-                               and len(force) > 0, 15.0), 'controller did not come up'
+                               and len(force) > 0, START_TIMEOUT_S), \
+            'controller did not come up'
         sent = set()
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:

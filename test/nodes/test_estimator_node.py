@@ -21,7 +21,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from repo_paths import REPO
-from ros_helpers import NodeProcess, Peer
+from ros_helpers import NodeProcess, Peer, START_TIMEOUT_S
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -380,7 +380,7 @@ def test_process_estimator_fed_by_the_real_simulator_tracks_ground_truth(domain_
             Peer(domain_id) as peer:
         truth_zs, truth_k, est_zs, est_k = (peer.collect(t.name, t.type, t.qos) for t in (
             itf.TRUTH_SINKAGE, itf.TRUTH_STIFFNESS, itf.ESTIMATE_SINKAGE, itf.ESTIMATE_STIFFNESS))
-        assert peer.spin_until(lambda: len(est_zs) >= 600, 25.0), \
+        assert peer.spin_until(lambda: len(est_zs) >= 600, START_TIMEOUT_S), \
             (len(est_zs), est_log.read_text()[-2000:] if est_log.exists() else '')
         peer.spin_for(0.3)
         assert est.alive()

@@ -13,7 +13,7 @@ from rcl_interfaces.srv import SetParameters
 import pytest
 from rclpy.parameter import Parameter
 
-from ros_helpers import config_file, InProcessNode, NodeProcess, Peer
+from ros_helpers import config_file, InProcessNode, NodeProcess, Peer, START_TIMEOUT_S
 from tyre_soil_ros import conversions as conv
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.core.mobility import optimise
@@ -163,7 +163,7 @@ def test_planner_executable_starts_and_commands(domain_id, tmp_path):
                                                       itf.PRESSURE_SENSOR)}
         command = peer.collect(*itf.PRESSURE_COMMAND)
         diag = peer.collect(*itf.DIAGNOSTICS)
-        deadline = time.monotonic() + 20.0                # start-up ~2 s; busy machine
+        deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline and not (command and diag):
             stamp = conv.ns_to_stamp(n.get_clock().now().nanoseconds)
             pubs['sensors/speed'].publish(conv.make_speed(stamp, 'wheel', 10.0))

@@ -17,7 +17,7 @@ import rclpy
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import ReliabilityPolicy
-from ros_helpers import config_file, NodeProcess, Peer
+from ros_helpers import config_file, NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 from scipy import stats
 
 from tyre_soil_ros import conversions as conv
@@ -331,8 +331,8 @@ def test_process_truth_noise_soil_switch_and_parameter_rejection(domain_id, tmp_
         pressures = peer.collect(*itf.PRESSURE_SENSOR)
         diags = peer.collect(*itf.DIAGNOSTICS)
         client = AsyncParameterClient(peer.node, 'simulator')
-        assert client.wait_for_services(timeout_sec=15.0), log.read_text()
-        assert peer.spin_until(lambda: len(truth) >= 150, 20), log.read_text()
+        assert client.wait_for_services(timeout_sec=START_TIMEOUT_S), log.read_text()
+        assert peer.spin_until(lambda: len(truth) >= 150, REACT_TIMEOUT_S), log.read_text()
         assert proc.alive()
 
         # 1. Ground truth of the step load against the core simulation, by stamp.
@@ -415,7 +415,8 @@ def test_process_commands_rejected_counted_and_watchdog(domain_id, tmp_path):
         clock = peer.collect(*itf.CLOCK)
         diags = peer.collect(*itf.DIAGNOSTICS)
         pub = itf.publisher(peer.node, itf.FORCE_COMMAND)
-        assert peer.spin_until(lambda: clock and pub.get_subscription_count() > 0, 20), \
+        assert peer.spin_until(lambda: clock and pub.get_subscription_count() > 0,
+                               START_TIMEOUT_S), \
             log.read_text()
 
         def now():

@@ -19,13 +19,17 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from repo_paths import repo_path
-from ros_helpers import NodeProcess, Peer, ros_env
+from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import Loop, loop_commands
 from tyre_soil_ros.core.params import FEDA
 from tyre_soil_ros.core.soil import identify
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+# The longest test runs two loops of 18 s of sim time, each with START_TIMEOUT_S to start and
+# at most four times real time to run (ros_helpers: the timeouts from measured start-up).
+RUN_S = 18.0
+pytestmark = [pytest.mark.ros,
+              pytest.mark.timeout(2 * (4 * RUN_S + START_TIMEOUT_S) + 2 * REACT_TIMEOUT_S)]
 
 F = 16_929.0
 
@@ -46,7 +50,7 @@ def stamp_s(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-def set_params(peer, node, params, timeout=10.0):
+def set_params(peer, node, params, timeout=REACT_TIMEOUT_S):
     client = AsyncParameterClient(peer.node, node)
     assert client.wait_for_services(timeout_sec=timeout), f'{node} parameter services'
     future = client.set_parameters(params)
@@ -102,7 +106,7 @@ def test_every_documented_topic_type_rate_and_values(domain_id, tmp_path):
         loop = start_loop(domain_id, tmp_path, soil='paper_dense_sand', plant='paper',
                           actuation='force', scenario='step')
         try:
-            wait_for(peer, lambda: all(stores[s[0]] for s, _, _ in DOCUMENTED), 60,
+            wait_for(peer, lambda: all(stores[s[0]] for s, _, _ in DOCUMENTED), START_TIMEOUT_S,
                      'every documented topic', loop)
             for store in stores.values():
                 store.clear()
@@ -141,8 +145,8 @@ def collect_run(domain_id, tmp_path, name, duration_s, **kwargs):
         stiff_true = peer.collect(*itf.TRUTH_STIFFNESS)
         loop = start_loop(domain_id, tmp_path, name=name, **kwargs)
         try:
-            wait_for(peer, lambda: sink and stamp_s(sink[-1]) >= duration_s, 4 * duration_s + 60,
-                     f'{duration_s} s of simulated time', loop)
+            wait_for(peer, lambda: sink and stamp_s(sink[-1]) >= duration_s,
+                     4 * duration_s + START_TIMEOUT_S, f'{duration_s} s of simulated time', loop)
         finally:
             loop.stop()
 
@@ -171,9 +175,9 @@ def test_closed_loop_lowers_steady_sinkage_and_tracks_terrain(domain_id, tmp_pat
     common = dict(soil='paper_loose_sand', plant='pressure', scenario='step',
                   terrain=['12.0:paper_dense_sand'], sim_time=True)
     extra = {'simulator': dict(FAST_CTIS), 'controller': {'pressure_rate_kpa_per_s': 100.0}}
-    passive = collect_run(domain_id, tmp_path, 'passive', 18.0, actuation='none',
+    passive = collect_run(domain_id, tmp_path, 'passive', RUN_S, actuation='none',
                           extra=extra, **common)
-    active = collect_run(domain_id, tmp_path, 'active', 18.0, actuation='pressure',
+    active = collect_run(domain_id, tmp_path, 'active', RUN_S, actuation='pressure',
                          extra=extra, **common)
     loose = profiles['paper_loose_sand']
     p_sink, a_sink = tail_mean(passive['sinkage'], 12.0), tail_mean(active['sinkage'], 12.0)
@@ -201,7 +205,8 @@ def test_runtime_reconfiguration_across_processes(domain_id, tmp_path):
         loop = start_loop(domain_id, tmp_path, soil='paper_loose_sand', plant='paper',
                           actuation='force', scenario='constant')
         try:
-            wait_for(peer, lambda: len(stiff) > 200 and len(force) > 200, 60, 'estimates', loop)
+            wait_for(peer, lambda: len(stiff) > 200 and len(force) > 200, START_TIMEOUT_S,
+                     'estimates', loop)
             peer.spin_for(2.0)
             # 1. Gain change: kp only, ki = kd = 0 -> the P term equals kp * error exactly.
             results = set_params(peer, 'controller', [
@@ -248,7 +253,8 @@ def test_two_namespaced_wheels_do_not_cross_talk(domain_id, tmp_path):
                             actuation='force', scenario='constant', namespace='/' + n)
                  for n, s in (('wheel_fl', 'paper_loose_sand'), ('wheel_fr', 'paper_dense_sand'))]
         try:
-            wait_for(peer, lambda: len(fl) > 600 and len(fr) > 600, 90, 'both wheels')
+            wait_for(peer, lambda: len(fl) > 600 and len(fr) > 600, START_TIMEOUT_S,
+                     'both wheels')
             peer.spin_for(3.0)
         finally:
             for loop in loops:
@@ -352,7 +358,8 @@ def test_bringup_runs_the_loop_and_stops_cleanly_on_ctrl_c(domain_id, tmp_path):
         force = peer.collect('/wheel_rl/' + itf.FORCE_COMMAND[0], *itf.FORCE_COMMAND[1:])
         proc.start()
         try:
-            assert peer.spin_until(lambda: len(force) > 50, 60), 'no commands from the loop'
+            assert peer.spin_until(lambda: len(force) > 50, START_TIMEOUT_S), \
+                'no commands from the loop'
             os.killpg(proc.proc.pid, signal.SIGINT)
             code = proc.proc.wait(60)
         finally:
@@ -370,7 +377,8 @@ def test_a_killed_bringup_leaves_no_node_behind(domain_id, tmp_path):
         wheel = peer.collect(*itf.WHEEL_SENSOR)
         proc.start()
         try:
-            assert peer.spin_until(lambda: len(wheel) > 20, 60), 'the loop did not start'
+            assert peer.spin_until(lambda: len(wheel) > 20, START_TIMEOUT_S), \
+                'the loop did not start'
             children = subprocess.run(['pgrep', '-P', str(proc.proc.pid)], capture_output=True,
                                       text=True).stdout.split()
             assert len(children) == 2          # simulator and estimator (passive)

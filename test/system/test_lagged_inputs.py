@@ -10,17 +10,16 @@ clock. Checked on the estimates' own stamps and flags, not on the test's wall cl
 import pytest
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ros_helpers import Peer
+from ros_helpers import Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 from test_robustness_faults import (alive_or_fail, diag_summary, kill9, relay_command, remap,
                                     set_params, start, Watch)
 from test_robustness_inputs import Diagnostics, stamp_ns, STATE
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import loop_commands
 
-# Start-up of simulator, relay and estimator to the first valid estimate: 2-6 s measured on
-# this 2-core machine under load (doc/benchmarks.md, bench_startup); 60 s is ten times that.
-# The run itself is 16 s of spinning; the rest is margin for a loaded machine.
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
+# Start-up of the loop to the first valid estimate or closed loop: START_TIMEOUT_S
+# (ros_helpers: from measured start-up); the runs spin 13-16 s and wait for a few statuses.
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(START_TIMEOUT_S + 6 * REACT_TIMEOUT_S)]
 
 NS = 1_000_000_000
 SENSORS = [t[0] for t in (itf.WHEEL_SENSOR, itf.DEFLECTION_SENSOR, itf.LOAD_SENSOR,
@@ -48,7 +47,7 @@ def test_latency_stepped_up_to_half_a_second_keeps_the_estimates_valid_and_accur
         loop = start(tmp_path, domain_id, commands, 'lag')
         try:
             alive_or_fail(peer, loop, lambda: len(stiffness) > 50 and all(
-                m.vector.z == 1.0 for m in stiffness[-20:]), 60.0, 'valid estimates')
+                m.vector.z == 1.0 for m in stiffness[-20:]), START_TIMEOUT_S, 'valid estimates')
             peer.spin_for(2.0)
             before = diag.fresh(peer, 'estimator')
             first = len(stiffness)
@@ -115,13 +114,13 @@ def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domai
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'lag_control')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             set_params(peer, 'relay', delay_s=LAG_S)
             # The lag has reached the controller once it answers estimates that old (the
             # step itself: the estimator forecasts the gap, and the late estimates are older
             # than the forecasts answered, so the loop may hold for up to the lag once).
-            alive_or_fail(peer, loop, lambda: age_ms(w.diag) >= 0.8e3 * LAG_S, 30.0,
-                          'the lag at the controller', w)
+            alive_or_fail(peer, loop, lambda: age_ms(w.diag) >= 0.8e3 * LAG_S,
+                          REACT_TIMEOUT_S, 'the lag at the controller', w)
             lagged = w.diag.fresh(peer, 'controller')
             n0 = len(w.state)
             peer.spin_for(4.0)
@@ -129,7 +128,8 @@ def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domai
             n1 = len(w.state)
             alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
             kill9(loop, 'estimator')
-            assert peer.spin_until(lambda: w.safe() and len(w.state) > n1 + 5, 10.0), \
+            assert peer.spin_until(lambda: w.safe() and len(w.state) > n1 + 5,
+                                   REACT_TIMEOUT_S), \
                 'controller not in its safe state'
             peer.spin_for(0.5)
             safe_diag = w.diag.fresh(peer, 'controller')

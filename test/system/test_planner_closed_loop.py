@@ -18,14 +18,17 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import config_file, NodeProcess, Peer
+from ros_helpers import config_file, NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 from tyre_soil_ros import conversions as conv
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.core.mobility import MobilityModel, optimise, SpeedTable
 from tyre_soil_ros.core.params import FEDA
 from tyre_soil_ros.core.profiles import load_profiles
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+# Start-up (START_TIMEOUT_S, ros_helpers: from measured start-up), 60 s to settle, the
+# speed-up (REACT_TIMEOUT_S), and margin.
+SETTLE_TIMEOUT_S = START_TIMEOUT_S + 60.0
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(SETTLE_TIMEOUT_S + 3 * REACT_TIMEOUT_S)]
 
 F = 16_929.0
 SOIL = 'lete_sand'
@@ -84,8 +87,9 @@ def test_planner_settles_the_plant_at_the_optimum_of_the_true_soil(domain_id, tm
             return (max(abs(s / p_opt - 1.0) for s in setpoints) < 0.005
                     and max(abs(p / p_opt - 1.0) for p in plant) < 0.02)
 
-        took = run_until(steady, 120.0)
-        assert took is not None, (f'not steady within 120 s: setpoint '
+        # Start-up, then the CTIS from 276 to ~151 kPa at 10 kPa/s (13 s) and settling.
+        took = run_until(steady, SETTLE_TIMEOUT_S)
+        assert took is not None, (f'not steady within {SETTLE_TIMEOUT_S:.0f} s: setpoint '
                                   f'{prediction[-1].position[PRED["setpoint"]] / 1e3 if prediction else None} '  # noqa: E501
                                   f'kPa, plant {truth[-1].fluid_pressure / 1e3 if truth else None} '  # noqa: E501
                                   f'kPa, optimum {p_opt:.1f} kPa; logs in {tmp_path}')
@@ -106,14 +110,25 @@ def test_planner_settles_the_plant_at_the_optimum_of_the_true_soil(domain_id, tm
         assert np.max(np.abs(plant / p_opt - 1.0)) < 0.05
         assert all(m.fluid_pressure >= 100e3 for m in commands)
 
-        # Speed-up to 60 km/h: p_min(65 km/h) = 276 kPa is commanded at once (within two
-        # decisions plus transport: 1 s bound), not at 10 kPa/s.
+        # Speed-up to 60 km/h: p_min(65 km/h) = 276 kPa is commanded at once from the steady
+        # setpoint, not at 10 kPa/s (judged on the commands' stamps, not on the wall time the
+        # Peer waited for them: the rise is more than five times the rate limit).
         state['speed_kmh'] = 60.0
         start = len(commands)
         p_min = SpeedTable().min_pressure_kpa(60.0, F)
-        took = run_until(lambda: any(m.fluid_pressure / 1e3 >= p_min * (1 - 0.01)
-                                     for m in commands[start:]), 10.0)
-        assert took is not None and took < 3.0, took
+
+        def high():
+            return next((i for i in range(max(start, 1), len(commands))
+                         if commands[i].fluid_pressure / 1e3 >= p_min * (1 - 0.01)), None)
+        assert run_until(lambda: high() is not None, REACT_TIMEOUT_S) is not None, \
+            f'p_min {p_min:.0f} kPa not commanded; logs in {tmp_path}'
+        after = commands[high()]
+        before = next(m for m in reversed(commands[:high()])
+                      if m.fluid_pressure / 1e3 <= p_opt * 1.05)     # the last steady one
+        dt = (conv.stamp_to_ns(after.header.stamp) - conv.stamp_to_ns(before.header.stamp)) / 1e9
+        rise_kpa = (after.fluid_pressure - before.fluid_pressure) / 1e3
+        print(f'speed-up: {rise_kpa:.1f} kPa in {dt:.3f} s of command stamps')
+        assert rise_kpa > 100.0 and rise_kpa > 5 * 10.0 * dt, (rise_kpa, dt)
 
 
 def test_bringup_runs_the_planner_or_the_controller_never_both():

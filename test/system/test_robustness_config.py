@@ -17,10 +17,11 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from ros_helpers import executable, NodeProcess, Peer, ros_env
+from ros_helpers import executable, NodeProcess, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S
 from test_robustness_inputs import Diagnostics
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+# Start-up, then parameter requests (ros_helpers: timeouts from measured start-up).
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(START_TIMEOUT_S + 4 * REACT_TIMEOUT_S)]
 
 NAN, INF = float('nan'), float('inf')
 
@@ -32,7 +33,8 @@ class Params:
         self.peer = peer
         self.node = node
         self.client = AsyncParameterClient(peer.node, node)
-        assert self.client.wait_for_services(timeout_sec=20.0), f'{node} parameter services'
+        assert self.client.wait_for_services(timeout_sec=START_TIMEOUT_S), \
+            f'{node} parameter services'
         # wait_for_services sees the node's request readers; the node's reply writer may not
         # have matched our reply reader yet, and rmw_fastrtps then drops the reply ("failed to
         # send response (timeout): client will not receive response"; ros2/rmw_fastrtps#467,
@@ -48,7 +50,7 @@ class Params:
             assert future.done(), f'{node}: parameter service never answered'
 
     def _wait(self, future):
-        self.peer.spin_until(future.done, 10.0)
+        self.peer.spin_until(future.done, REACT_TIMEOUT_S)
         assert future.done(), f'{self.node}: parameter service timed out'
         return future.result()
 

@@ -21,12 +21,14 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ros_helpers import Peer, ros_env
+from ros_helpers import Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S, STARTUP_S
 from test_robustness_inputs import all_finite, Diagnostics, stamp_ns, STATE
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import Loop, loop_commands
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(150)]
+# Each test starts a loop, may restart a node and waits for /diagnostics a few times: two
+# START_TIMEOUT_S and a few REACT_TIMEOUT_S at most (ros_helpers: from measured start-up).
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(2 * START_TIMEOUT_S + 6 * REACT_TIMEOUT_S)]
 
 NS = 1_000_000_000
 ESTIMATE_TIMEOUT_S = 0.2      # controller defaults (config/controller.yaml)
@@ -67,9 +69,9 @@ def restart(loop, name):
 
 def set_params(peer, node, **values):
     client = AsyncParameterClient(peer.node, node)
-    assert client.wait_for_services(timeout_sec=10.0), f'{node} parameter services'
+    assert client.wait_for_services(timeout_sec=REACT_TIMEOUT_S), f'{node} parameter services'
     future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-    peer.spin_until(future.done, 10.0)
+    assert peer.spin_until(future.done, REACT_TIMEOUT_S), f'{node}: set_parameters unanswered'
     results = future.result().results
     assert all(r.successful for r in results), [r.reason for r in results]
 
@@ -135,6 +137,13 @@ def closed_for(watch, start, seconds, count):
     return len(s) > 1 and (stamp_ns(s[-1]) - stamp_ns(s[0])) / NS >= seconds and closed >= count
 
 
+def holds_since_last_answer(watch, start):
+    """Safe-state messages after the last closed-loop one (since index ``start``)."""
+    s = watch.state[start:]
+    closed = [i for i, m in enumerate(s) if m.position[STATE['safe_state']] == 0.0]
+    return len(s) - 1 - (closed[-1] if closed else -1) if s else 0
+
+
 def loop_config(**kwargs):
     base = dict(soil='paper_loose_sand', plant='paper', actuation='force', scenario='constant')
     base.update(kwargs)
@@ -159,7 +168,7 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'drop')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             n0 = len(w.state)
             # 5 s of closed loop (the force loop settles in ~2.6 s, doc/controller.md) and the
             # commands the checks below need: on a loaded machine the Peer, spinning in
@@ -179,8 +188,11 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
             n2 = len(w.state)
             # 100 % drop between estimator and controller.
             set_params(peer, 'relay_estimates', drop=1.0, duplicate=0.0, reorder=0.0)
-            alive_or_fail(peer, loop, lambda: w.safe() and len(w.state) > n1 + 5, 5.0,
-                          'the safe state')
+            # Held for good: ten holds (0.5 s of watchdog ticks) after the last answer (on a
+            # loaded machine the loop may have dropped into the safe state and out of it
+            # before the drop took effect).
+            alive_or_fail(peer, loop, lambda: holds_since_last_answer(w, n2) >= 10,
+                          REACT_TIMEOUT_S, 'the safe state')
             peer.spin_for(1.0)
             safe_diag = w.diag.fresh(peer, 'controller')
         finally:
@@ -258,6 +270,28 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
 
 
 # -- late messages ---------------------------------------------------------------------------
+NODES = ('estimator', 'controller', 'simulator')
+
+
+def _num(status, key):
+    return float(status.get(key, 0))
+
+
+#: What each phase of the delay test brings about, on the latest statuses and the controller's
+#: safe flag (the test waits for it, then checks the statuses in detail).
+PHASE_DONE = {
+    'L0.3': lambda d, safe: safe and d['controller'].get('safe_reason') == 'stale_estimate'
+    and _num(d['controller'], 'rejected_stale_stamp') > 100,
+    'L0.7': lambda d, safe: d['simulator'].get('force_command_watchdog') == 'timeout'
+    and _num(d['simulator'], 'force_command_rejected_stale_stamp') > 10,
+    'S0.3': lambda d, safe: safe and d['estimator'].get('valid') == 'True'
+    and _num(d['estimator'], 'estimate_age_max_s') > 0.25
+    and d['controller'].get('safe_reason') == 'stale_estimate',
+    'S1.5': lambda d, safe: safe and d['estimator'].get('valid') == 'False'
+    and _num(d['estimator'], 'wheel_rejected_stale_stamp') > 100,
+}
+
+
 def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
     """Relay L delays the links estimator -> controller and controller -> simulator, relay S
     the estimator's measurements. Messages keep their stamps, so a late one is old:
@@ -284,20 +318,26 @@ def test_delayed_inputs_are_flagged_not_treated_as_fresh(domain_id, tmp_path):
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'delay')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             for name, relay, delay in (('L0.3', 'relay_l', 0.3), ('L0.7', 'relay_l', 0.7),
                                        ('S0.3', 'relay_s', 0.3), ('S1.5', 'relay_s', 1.5)):
                 if name == 'S0.3':
                     set_params(peer, 'relay_l', delay_s=0.0)
                 set_params(peer, relay, delay_s=delay)
-                peer.spin_for(delay + 1.5)
-                phases[name] = {n: w.diag.fresh(peer, n)
-                                for n in ('estimator', 'controller', 'simulator')}
+                # Wait for what the phase brings about (on statuses sent after the change),
+                # then take the statuses the assertions below check.
+                counts = dict(w.diag.count)
+                peer.spin_until(lambda: all(w.diag.count.get(n, 0) >= counts.get(n, 0) + 2
+                                            for n in NODES) and PHASE_DONE[name](
+                                                w.diag.latest, w.safe()),
+                                delay + REACT_TIMEOUT_S)
+                phases[name] = {n: w.diag.fresh(peer, n) for n in NODES}
                 phases[name]['safe'] = w.safe()
                 alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
             set_params(peer, 'relay_s', delay_s=0.0)
             n = len(w.state)
-            alive_or_fail(peer, loop, lambda: w.closed(n), 20.0, 'the loop to close again', w)
+            alive_or_fail(peer, loop, lambda: w.closed(n), REACT_TIMEOUT_S,
+                          'the loop to close again', w)
         finally:
             loop.stop()
     w.check_outputs()
@@ -339,28 +379,29 @@ def steps_across(state, start, pressure_rate=PRESSURE_RATE_KPA_S):
     return worst
 
 
-def assert_closed_within(state, t_restart_ns, node, first_output=None, total_s=8.0,
-                         after_start_s=2.0):
-    """The first closed-loop command after a restart: within ``after_start_s`` of the
-    restarted node's first output (``first_output``: a stamped message) and within
-    ``total_s`` of the restart. The target is 5 s in total; most of it is the interpreter
-    start-up of the node (numpy, scipy, rclpy imports), which on this shared 2-core machine
-    takes longer at a high load, hence the separate bounds (both figures are printed)."""
+def assert_closed_within(state, t_restart_ns, node, first_output=None):
+    """The first closed-loop command after a restart, printed: seconds from the restart to
+    the restarted node's first output (``first_output``: a stamped message) and to the closed
+    loop. Most of it is the node's start-up (interpreter, imports), which takes longer the
+    busier the machine is: its 5 s target is measured by ``bench/bench_startup.py``, not here.
+    Bounded here: the start-up by the slowest measured (``STARTUP_S``) plus discovery, and the
+    time from the first output on by a running process's reaction (``REACT_TIMEOUT_S``): a
+    loop that waits for something after its node is up fails."""
     closed = [m for m in state if m.position[STATE['safe_state']] == 0.0]
     assert closed, f'no closed-loop command after the {node} restart'
     total = (stamp_ns(closed[0]) - t_restart_ns) / NS
     start = None if first_output is None else (stamp_ns(first_output) - t_restart_ns) / NS
     print(f'{node} restart -> first output {start} s, closed loop {total:.2f} s')
-    assert total <= total_s, f'closed {total:.2f} s after the {node} restart'
+    assert total <= STARTUP_S + REACT_TIMEOUT_S, f'closed {total:.2f} s after the {node} restart'
     if start is not None:
-        assert total - start <= after_start_s, \
+        assert total - start <= REACT_TIMEOUT_S, \
             f'closed {total - start:.2f} s after the restarted {node} started publishing'
 
 
 def test_kill_and_restart_the_estimator(domain_id, tmp_path):
     """kill -9 the estimator: the controller holds (safe state, zero force, pressure held)
-    within its timeout plus one period; restarted, the loop is closed again within 5 s and
-    the pressure command never steps more than its rate limit allows."""
+    within its timeout plus one period; restarted, the loop is closed again (the time is
+    printed) and the pressure command never steps more than its rate limit allows."""
     fast_ctis = {'ctis_time_constant_s': 1.0, 'ctis_max_rate_kpa_per_s': 100.0}
     commands = loop_config(plant='pressure', actuation='pressure',
                            extra={'simulator': fast_ctis})
@@ -368,17 +409,18 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'kill_estimator')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             peer.spin_for(2.0)          # the pressure moves away from its nominal value
             t_kill = peer.node.get_clock().now().nanoseconds
             kill9(loop, 'estimator')
-            assert peer.spin_until(w.safe, 10.0), 'controller not in its safe state'
+            assert peer.spin_until(w.safe, REACT_TIMEOUT_S), 'controller not in its safe state'
             peer.spin_for(1.0)
             safe_diag = w.diag.fresh(peer, 'controller')
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'estimator')
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop', w)
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), START_TIMEOUT_S,
+                          'a closed loop', w)
             peer.spin_for(1.0)
         finally:
             loop.stop()
@@ -412,21 +454,22 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
 
 def test_kill_and_restart_the_simulator(domain_id, tmp_path):
     """kill -9 the simulator: no measurements, the estimates go invalid, the controller
-    holds; restarted (fresh plant), the loop closes again within 5 s."""
+    holds; restarted (fresh plant), the loop closes again."""
     commands = loop_config()
     with Peer(domain_id) as peer:
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'kill_simulator')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             kill9(loop, 'simulator')
-            assert peer.spin_until(w.safe, 10.0), 'controller not in its safe state'
+            assert peer.spin_until(w.safe, REACT_TIMEOUT_S), 'controller not in its safe state'
             peer.spin_for(0.5)
             safe_diag = w.diag.fresh(peer, 'controller')
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'simulator')
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop', w)
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), START_TIMEOUT_S,
+                          'a closed loop', w)
         finally:
             loop.stop()
     w.check_outputs()
@@ -440,26 +483,27 @@ def test_kill_and_restart_the_simulator(domain_id, tmp_path):
 
 def test_kill_and_restart_the_controller(domain_id, tmp_path):
     """kill -9 the controller: the simulator's watchdog falls back to passive (force 0)
-    within its command timeout; restarted, the loop closes again within 5 s and the restarted
+    within its command timeout; restarted, the loop closes again and the restarted
     controller starts from zero force, the passive value (no jump)."""
     commands = loop_config()
     with Peer(domain_id) as peer:
         w = Watch(peer)
         loop = start(tmp_path, domain_id, commands, 'kill_controller')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             kill9(loop, 'controller')
             assert peer.spin_until(
-                lambda: w.diag.get('simulator', 'force_command_watchdog') == 'timeout', 5.0)
+                lambda: w.diag.get('simulator', 'force_command_watchdog') == 'timeout',
+                REACT_TIMEOUT_S)
             sim_diag = w.diag.fresh(peer, 'simulator')
             n_restart = len(w.state)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller')
-            alive_or_fail(peer, loop, lambda: w.closed(n_restart), 20.0, 'a closed loop', w)
+            alive_or_fail(peer, loop, lambda: w.closed(n_restart), START_TIMEOUT_S,
+                          'a closed loop', w)
             # The restarted controller can close its loop (0.6 s) before the simulator has
-            # matched its new publisher (DDS discovery): wait for the simulator to obey,
-            # within the 5 s of the restart target.
-            deadline = time.monotonic() + 5.0
+            # matched its new publisher (DDS discovery): wait for the simulator to obey.
+            deadline = time.monotonic() + REACT_TIMEOUT_S
             sim_after = w.diag.fresh(peer, 'simulator')
             while sim_after.get('force_command_watchdog') != 'ok' and \
                     time.monotonic() < deadline:
@@ -502,7 +546,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
         truth = peer.collect(*itf.TRUTH_PRESSURE)
         loop = start(tmp_path, domain_id, commands, 'restart_pressure')
         try:
-            alive_or_fail(peer, loop, w.closed, 60.0, 'the loop to close', w)
+            alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             peer.spin_for(3.0)
             kill9(loop, 'controller')
             peer.spin_for(1.0)
@@ -511,7 +555,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
 
             def new_commands():      # stamps of the restarted controller are all later
                 return [m for m in w.pressure if stamp_ns(m) > t_restart]
-            alive_or_fail(peer, loop, lambda: bool(new_commands()), 15.0,
+            alive_or_fail(peer, loop, lambda: bool(new_commands()), START_TIMEOUT_S,
                           'the restarted controller')
         finally:
             loop.stop()

@@ -16,11 +16,12 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import NodeProcess, Peer
+from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 from tyre_soil_ros import conversions as conv
 from tyre_soil_ros import interfaces as itf
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+# Start-up, then injections and a few statuses (ros_helpers: timeouts from measured start-up).
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(START_TIMEOUT_S + 4 * REACT_TIMEOUT_S)]
 
 NS = 1_000_000_000
 STATE = {name: i for i, name in enumerate(itf.CONTROLLER_STATE_NAMES)}
@@ -84,7 +85,7 @@ class Diagnostics:
         value = self.get(node, key)
         return default if value is None else float(value)
 
-    def fresh(self, peer, node, timeout=5.0):
+    def fresh(self, peer, node, timeout=REACT_TIMEOUT_S):
         """Wait for the next status of ``node``; return its values."""
         n = self.count.get(node, 0)
         assert peer.spin_until(lambda: self.count.get(node, 0) > n, timeout), \
@@ -101,7 +102,7 @@ def publishers(peer, specs):
             for key, spec in specs.items()}
 
 
-def wait_matched(peer, pubs, timeout=20.0):
+def wait_matched(peer, pubs, timeout=START_TIMEOUT_S):
     assert peer.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs.values()),
                            timeout), 'node did not subscribe'
 
@@ -231,7 +232,7 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
                                  'actuator_force': itf.ACTUATOR_FORCE_SENSOR})
         sinkage = outputs[itf.ESTIMATE_SINKAGE[0]]
         assert peer.spin_until(lambda: len(sinkage) > 200 and sinkage[-1].vector.z == 1.0,
-                               40.0), 'estimator never valid'
+                               START_TIMEOUT_S), 'estimator never valid'
         wait_matched(peer, pubs)
         before = diag.fresh(peer, 'estimator')
         cases = estimator_cases()
@@ -346,7 +347,7 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         wait_matched(peer, source.pubs)
         wait_matched(peer, bad_pubs)
         assert peer.spin_until(lambda: state and state[-1].position[STATE['safe_state']] == 0.0,
-                               20.0), 'controller never left its safe state'
+                               START_TIMEOUT_S), 'controller never left its safe state'
         before = diag.fresh(peer, 'controller')
         injected = {}
         for reason, msgs in controller_cases().items():
@@ -455,7 +456,7 @@ def test_simulator_rejects_every_kind_of_bad_command(domain_id, tmp_path):
                                                       -1000.0))
         peer.node.create_timer(0.01, good_force)
         assert peer.spin_until(lambda: diag.get('simulator', 'force_command_watchdog') == 'ok',
-                               20.0), 'simulator never accepted a force command'
+                               START_TIMEOUT_S), 'simulator never accepted a force command'
         before = diag.fresh(peer, 'simulator')
         z = conv.ns_to_stamp(0)
         cases = {('force', 'non_finite'): [('now', m) for m in wrenches_with_bad_fields(-1e3)],
@@ -515,19 +516,19 @@ def test_second_command_publisher_is_reported(domain_id, tmp_path):
             NodeProcess('controller', [], domain_id, log_path=tmp_path / 'ctl.log'):
         diag = Diagnostics(peer)
         assert peer.spin_until(
-            lambda: diag.get('simulator', 'force_command_publishers') == '1', 20.0)
+            lambda: diag.get('simulator', 'force_command_publishers') == '1', START_TIMEOUT_S)
         assert diag.fresh(peer, 'simulator')['_level'] == 0 or \
             'publishers' not in diag.get('simulator', '_message')
         intruder = peer.node.create_publisher(itf.FORCE_COMMAND[1], itf.FORCE_COMMAND[0],
                                               itf.FORCE_COMMAND[2])
         assert peer.spin_until(
-            lambda: diag.get('simulator', 'force_command_publishers') == '2', 10.0)
+            lambda: diag.get('simulator', 'force_command_publishers') == '2', REACT_TIMEOUT_S)
         status = diag.fresh(peer, 'simulator')
         assert status['_level'] == 1, status['_message']
         assert '2 publishers on the force command topic' in status['_message']
         peer.node.destroy_publisher(intruder)
         assert peer.spin_until(
-            lambda: diag.get('simulator', 'force_command_publishers') == '1', 10.0)
+            lambda: diag.get('simulator', 'force_command_publishers') == '1', REACT_TIMEOUT_S)
         assert 'publishers' not in diag.fresh(peer, 'simulator')['_message']
 
 
@@ -560,7 +561,7 @@ def test_estimate_innovation_is_never_non_finite(case, domain_id, tmp_path):
             peer.spin_for(0.005)
         for _ in range(100):
             send()
-        assert peer.spin_until(lambda: len(innovation) > 50, 10.0)
+        assert peer.spin_until(lambda: len(innovation) > 50, REACT_TIMEOUT_S)
         peer.spin_for(0.1)
         clean = list(innovation)
         if case == 'impossible_deflection':
@@ -596,7 +597,7 @@ def pressure_rig(peer, tmp_path, domain_id):
                        pause=0.05)
             if held_pressure(state) == 200e3:
                 break
-        assert peer.spin_until(lambda: held_pressure(state) == 200e3, 5.0), \
+        assert peer.spin_until(lambda: held_pressure(state) == 200e3, REACT_TIMEOUT_S), \
             held_pressure(state)
     except BaseException:
         ctl.stop()
@@ -650,7 +651,7 @@ def test_controller_ignores_a_badly_stamped_tyre_pressure(domain_id, tmp_path):
                 held[kind] = held_pressure(state)
                 send_paced(peer, pub, [('now', conv.make_pressure(z, 'wheel', 200e3))] * 2,
                            pause=0.05)
-                assert peer.spin_until(lambda: held_pressure(state) == 200e3, 5.0)
+                assert peer.spin_until(lambda: held_pressure(state) == 200e3, REACT_TIMEOUT_S)
         finally:
             ctl.stop()
     assert held == {k: 200e3 for k in held}, held

@@ -1,8 +1,7 @@
 """Ctrl-C and supervision as a user meets them: processes, signals, bringup restarting a node.
 
-Time bounds: a node process here starts (imports, DDS discovery) in 1-3 s on this 2-core
-machine and in up to 6 s with the other core saturated (bench/bench_startup.py); the bounds
-below are 30-60 s, five times or more the worst start-up measured.
+Time bounds: START_TIMEOUT_S for a loop or a restarted node to get where a test waits for it,
+REACT_TIMEOUT_S for a running process to react (ros_helpers: from measured start-up).
 """
 
 import os
@@ -11,16 +10,16 @@ import subprocess
 import time
 
 import pytest
-from ros_helpers import NodeProcess, Peer
+from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 
 from tyre_soil_ros import interfaces as itf
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = pytest.mark.timeout(3 * START_TIMEOUT_S + 2 * REACT_TIMEOUT_S)
 
 SAFE = itf.CONTROLLER_STATE_NAMES.index('safe_state')
 
 
-def _wait_for_node(peer, name, timeout=60.0):
+def _wait_for_node(peer, name, timeout=START_TIMEOUT_S):
     return peer.spin_until(lambda: name in peer.node.get_node_names(), timeout)
 
 
@@ -31,7 +30,7 @@ def _double_sigint(proc, gap_s=0.05):
         os.killpg(proc.proc.pid, signal.SIGINT)
     except ProcessLookupError:
         pass                            # already gone: fine
-    return proc.proc.wait(30)
+    return proc.proc.wait(REACT_TIMEOUT_S)
 
 
 @pytest.mark.parametrize('node', ['simulator', 'estimator', 'controller'])
@@ -87,15 +86,16 @@ def test_bringup_restarts_a_killed_node_and_the_loop_closes_again(domain_id, tmp
         state = peer.collect(*itf.CONTROLLER_STATE)
         proc.start()
         try:
-            closed = peer.spin_until(lambda: state and state[-1].position[SAFE] == 0.0, 60)
+            closed = peer.spin_until(lambda: state and state[-1].position[SAFE] == 0.0,
+                                     START_TIMEOUT_S)
             assert closed, 'the loop did not close'
             estimator = _children(proc.proc.pid)['estimator']
             os.killpg(estimator, signal.SIGKILL)       # the node's own session
-            assert peer.spin_until(lambda: state[-1].position[SAFE] == 1.0, 30), \
+            assert peer.spin_until(lambda: state[-1].position[SAFE] == 1.0, REACT_TIMEOUT_S), \
                 'the controller did not notice the dead estimator'
             n = len(state)
             assert peer.spin_until(
-                lambda: len(state) > n and state[-1].position[SAFE] == 0.0, 60), \
+                lambda: len(state) > n and state[-1].position[SAFE] == 0.0, START_TIMEOUT_S), \
                 'the loop did not close again after the restart'
             assert _children(proc.proc.pid)['estimator'] != estimator
             code = _double_sigint(proc)
@@ -125,7 +125,7 @@ def test_bringup_gives_up_on_a_node_that_keeps_dying(domain_id, tmp_path):
         wheel = peer.collect(*itf.WHEEL_SENSOR)
         proc.start()
         try:
-            deadline = time.monotonic() + 90
+            deadline = time.monotonic() + START_TIMEOUT_S
             while time.monotonic() < deadline and 'giving up' not in log.read_text():
                 peer.spin_for(0.2)
             n = len(wheel)
