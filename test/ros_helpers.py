@@ -55,6 +55,16 @@ def next_domain_id():
     return _BASE + next(_DOMAINS) % _SPAN
 
 
+def deep(qos, depth=5000):
+    """``qos`` (a topic's profile) with a KEEP_LAST history of ``depth``: DDS fills a test
+    reader's queue from its own threads while the test, spinning in Python on a loaded
+    machine, takes the messages late; at a topic's depth of 5-10 it would measure its own
+    queue overflowing."""
+    from rclpy.qos import HistoryPolicy, QoSProfile
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=qos.reliability,
+                      durability=qos.durability)
+
+
 def config_file(name):
     """Path of a file in the repository's config/ folder."""
     return os.path.join(REPO, 'config', name)

@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from repo_paths import repo_path
-from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S
+from ros_helpers import deep, NodeProcess, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import Loop, loop_commands
 from tyre_soil_ros.core.params import FEDA
@@ -102,7 +102,11 @@ def finite(msg):
 
 def test_every_documented_topic_type_rate_and_values(domain_id, tmp_path):
     with Peer(domain_id) as peer:
-        stores = {spec[0]: peer.collect(spec[0], spec[1], spec[2]) for spec, _, _ in DOCUMENTED}
+        # Deep reader queues (ros_helpers.deep): with the topics' depth of 5-10 the Peer
+        # measured its own queue overflowing, 17 Hz of the wheel sensor's 200 at a load
+        # average of 14.
+        stores = {spec[0]: peer.collect(spec[0], spec[1], deep(spec[2]))
+                  for spec, _, _ in DOCUMENTED}
         loop = start_loop(domain_id, tmp_path, soil='paper_dense_sand', plant='paper',
                           actuation='force', scenario='step')
         try:

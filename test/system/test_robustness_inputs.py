@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
+from ros_helpers import deep, NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 from tyre_soil_ros import conversions as conv
 from tyre_soil_ros import interfaces as itf
 
@@ -238,17 +238,31 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
         cases = estimator_cases()
         streams = {'wheel': wheel_in, 'deflection': wheel_in, 'load': load_in,
                    'pressure': pressure_in, 'actuator_force': load_in}
-        for (topic, reason), msgs in cases.items():
-            # 'older': 0.5 s before the newest real message (0.8 s for the position sensors,
-            # beyond the estimator's 0.5 s history; both inside max_stamp_age_s, 1 s). Sensor
-            # topics are best effort (depth 5): each message goes twice, so a starved reader
-            # that drops one still sees the other.
-            copies = [m for m in msgs for _ in range(2)]
-            back = 8 * NS // 10 if reason == 'older_than_history' else NS // 2
-            send_paced(peer, pubs[topic], copies, older=lambda topic=topic, back=back: stamp_ns(
-                streams[topic][-1]) - back)
-        peer.spin_for(0.3)
-        after = diag.fresh(peer, 'estimator')
+        sent = {case: 0 for case in cases}
+
+        def counted(status, case):
+            key = f'{case[0]}_rejected_{case[1]}'
+            return float(status.get(key, 0)) - float(before.get(key, 0))
+        after = before
+        # Sensor topics are best effort (depth 5), and a reader starved of CPU drops what
+        # overflows its queue (the real simulator's stream shares it): each message goes
+        # twice, and the kinds not yet counted as often as there are distinct messages go
+        # again, in rounds, until they are (at most 20 rounds).
+        for _ in range(20):
+            pending = [case for case in cases if counted(after, case) < len(cases[case])]
+            if not pending:
+                break
+            for topic, reason in pending:
+                # 'older': 0.5 s before the newest real message (0.8 s for the position
+                # sensors, beyond the estimator's 0.5 s history; both inside
+                # max_stamp_age_s, 1 s).
+                copies = [m for m in cases[(topic, reason)] for _ in range(2)]
+                sent[(topic, reason)] += len(copies)
+                back = 8 * NS // 10 if reason == 'older_than_history' else NS // 2
+                send_paced(peer, pubs[topic], copies, older=lambda topic=topic, back=back:
+                           stamp_ns(streams[topic][-1]) - back)
+            peer.spin_for(0.3)
+            after = diag.fresh(peer, 'estimator')
         # Burst: 10x the nominal 200 Hz wheel rate for 0.5 s (copies of the real stream,
         # stamped when sent): no crash, outputs finite, still publishing afterwards.
         template = wheel_in[-1]
@@ -270,12 +284,11 @@ def test_estimator_rejects_every_kind_of_bad_sensor_input(domain_id, tmp_path):
     assert ok, f'non-finite estimate {bad}'
     for (topic, reason), msgs in cases.items():
         key = f'{topic}_rejected_{reason}'
-        counted = float(after.get(key, 0)) - float(before.get(key, 0))
-        sent = 2 * len(msgs)
+        n, total = counted(after, (topic, reason)), sent[(topic, reason)]
         if reason in EXACT:       # best effort: every kind seen, never over-counted
-            assert len(msgs) <= counted <= sent, f'{key}: {counted} counted, {sent} injected'
+            assert len(msgs) <= n <= total, f'{key}: {n} counted, {total} injected'
         else:
-            assert counted >= len(msgs), f'{key}: {counted} counted, {sent} injected'
+            assert n >= len(msgs), f'{key}: {n} counted, {total} injected'
 
 
 # -- controller: estimate/*, sensors/load, sensors/actuator_force ----------------------------
@@ -444,8 +457,8 @@ def test_simulator_rejects_every_kind_of_bad_command(domain_id, tmp_path):
     with Peer(domain_id) as peer, \
             NodeProcess('simulator', args, domain_id, log_path=tmp_path / 'sim.log') as sim:
         diag = Diagnostics(peer)
-        truth = peer.collect(*itf.TRUTH_STATE)
-        wheel = peer.collect(*itf.WHEEL_SENSOR)
+        truth = peer.collect(*itf.TRUTH_STATE[:2], deep(itf.TRUTH_STATE[2]))
+        wheel = peer.collect(*itf.WHEEL_SENSOR[:2], deep(itf.WHEEL_SENSOR[2]))
         pubs = publishers(peer, {'force': itf.FORCE_COMMAND, 'pressure': itf.PRESSURE_COMMAND})
         wait_matched(peer, pubs)
         state = {'on': True}
@@ -494,7 +507,13 @@ def test_simulator_rejects_every_kind_of_bad_command(domain_id, tmp_path):
         peer.spin_for(1.0)
         assert sim.alive(), 'simulator died'
         recent_truth, recent_wheel = truth[n_truth:], wheel[n_wheel:]
+        # The good commands are obeyed again: the watchdog is back to ok (the Peer's 100 Hz
+        # command timer runs late on a loaded machine, and the simulator's 0.5 s watchdog may
+        # fire meanwhile; the status that says ok is waited for).
+        deadline = time.monotonic() + REACT_TIMEOUT_S
         final = diag.fresh(peer, 'simulator')
+        while final['force_command_watchdog'] != 'ok' and time.monotonic() < deadline:
+            final = diag.fresh(peer, 'simulator')
     assert len(recent_truth) > 50 and len(recent_wheel) > 100, 'simulator stopped publishing'
     ok, bad = all_finite(truth + wheel)
     assert ok, f'non-finite simulator output {bad}'
