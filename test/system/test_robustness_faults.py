@@ -108,13 +108,33 @@ class Watch:
         self.deflection = peer.collect(*itf.ESTIMATE_DEFLECTION[:2], deep)
         self.force = peer.collect(*itf.FORCE_COMMAND[:2], deep)
         self.pressure = peer.collect(*itf.PRESSURE_COMMAND[:2], deep)
-        self.state = peer.collect(*itf.CONTROLLER_STATE[:2], deep)
+        # The controller's state, and as it arrives the count of closed-loop answers and the
+        # index of the last one, so that the conditions waited for cost O(1) per spin (with
+        # thousands of messages a scan per spin let a starved Peer fall ever further behind).
+        self.state = []
+        self.closed_cum = []
+        self.last_closed = -1
+        peer.node.create_subscription(itf.CONTROLLER_STATE[1], itf.CONTROLLER_STATE[0],
+                                      self._on_state, deep)
+
+    def _on_state(self, msg):
+        closed = msg.position[STATE['safe_state']] == 0.0
+        self.state.append(msg)
+        self.closed_cum.append((self.closed_cum[-1] if self.closed_cum else 0) + closed)
+        if closed:
+            self.last_closed = len(self.state) - 1
+
+    def closed_since(self, start):
+        """Closed-loop answers among the state messages since index ``start``."""
+        if not self.closed_cum or start >= len(self.closed_cum):
+            return 0
+        return self.closed_cum[-1] - (self.closed_cum[start - 1] if start > 0 else 0)
 
     def closed(self, since=0):
-        """The controller answers valid estimates (not in its safe state) since index."""
-        s = self.state[since:]
-        return bool(self.sinkage) and len(s) > 20 and all(
-            m.position[STATE['safe_state']] == 0.0 for m in s[-20:])
+        """The controller answers valid estimates (not in its safe state) since index: the
+        last 20 state messages, more than 20 since ``since``, are closed-loop answers."""
+        c = self.closed_cum
+        return bool(self.sinkage) and len(c) - since > 20 and c[-1] - c[-21] == 20
 
     def safe(self):
         return bool(self.state) and self.state[-1].position[STATE['safe_state']] == 1.0
@@ -132,16 +152,14 @@ class Watch:
 def closed_for(watch, start, seconds, count):
     """The controller state messages since index ``start`` span ``seconds`` of stamps and
     ``count`` of them are closed-loop answers (not the safe state)."""
-    s = watch.state[start:]
-    closed = sum(m.position[STATE['safe_state']] == 0.0 for m in s)
-    return len(s) > 1 and (stamp_ns(s[-1]) - stamp_ns(s[0])) / NS >= seconds and closed >= count
+    s = watch.state
+    return (len(s) > start + 1 and (stamp_ns(s[-1]) - stamp_ns(s[start])) / NS >= seconds
+            and watch.closed_since(start) >= count)
 
 
 def holds_since_last_answer(watch, start):
     """Safe-state messages after the last closed-loop one (since index ``start``)."""
-    s = watch.state[start:]
-    closed = [i for i, m in enumerate(s) if m.position[STATE['safe_state']] == 0.0]
-    return len(s) - 1 - (closed[-1] if closed else -1) if s else 0
+    return len(watch.state) - 1 - max(watch.last_closed, start - 1)
 
 
 def loop_config(**kwargs):
