@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ros_helpers import Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S, STARTUP_S
+from ros_helpers import deep, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S, STARTUP_S
 from test_robustness_inputs import all_finite, Diagnostics, stamp_ns, STATE
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import Loop, loop_commands
@@ -561,7 +561,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
                                   'controller': {'pressure_rate_kpa_per_s': 50.0}})
     with Peer(domain_id) as peer:
         w = Watch(peer)
-        truth = peer.collect(*itf.TRUTH_PRESSURE)
+        truth = peer.collect(*itf.TRUTH_PRESSURE[:2], deep(itf.TRUTH_PRESSURE[2]))
         loop = start(tmp_path, domain_id, commands, 'restart_pressure')
         try:
             alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
@@ -583,7 +583,11 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
     # picked by stamp, not by arrival.
     first_msg = new_commands()[0]
     at = [m for m in truth if stamp_ns(m) <= stamp_ns(first_msg)]
-    held = max(at, key=stamp_ns).fluid_pressure
+    sample = max(at, key=stamp_ns)
+    # The truth sample is the one just before (100 Hz): not one the Peer received seconds
+    # earlier, before a gap (its reader is deep, ros_helpers.deep).
+    assert stamp_ns(first_msg) - stamp_ns(sample) <= NS // 10, 'no truth sample just before'
+    held = sample.fluid_pressure
     assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
     first = first_msg.fluid_pressure
     assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, ' \
