@@ -143,10 +143,8 @@ def test_every_documented_topic_type_rate_and_values(domain_id, tmp_path):
 def collect_run(domain_id, tmp_path, name, duration_s, **kwargs):
     """Ground-truth sinkage, deflection, pressure and estimated stiffness of one run."""
     with Peer(domain_id) as peer:
-        sink = peer.collect(*itf.TRUTH_SINKAGE)
-        press = peer.collect(*itf.TRUTH_PRESSURE)
-        stiff = peer.collect(*itf.ESTIMATE_STIFFNESS)
-        stiff_true = peer.collect(*itf.TRUTH_STIFFNESS)
+        sink, press, stiff, stiff_true = (peer.collect(t[0], t[1], deep(t[2])) for t in (
+            itf.TRUTH_SINKAGE, itf.TRUTH_PRESSURE, itf.ESTIMATE_STIFFNESS, itf.TRUTH_STIFFNESS))
         loop = start_loop(domain_id, tmp_path, name=name, **kwargs)
         try:
             wait_for(peer, lambda: sink and stamp_s(sink[-1]) >= duration_s,
