@@ -554,14 +554,14 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
 def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_path):
     """Pressure actuation: after a kill -9 of the controller the simulator holds the tyre
     pressure where it was; the restarted controller's first pressure command should continue
-    from there (within 5 kPa), not jump back to its nominal pressure."""
+    from the pressure it measured there (within 5 kPa), not jump back to its nominal one."""
     fast_ctis = {'ctis_time_constant_s': 0.5, 'ctis_max_rate_kpa_per_s': 200.0}
     commands = loop_config(plant='pressure', actuation='pressure',
                            extra={'simulator': fast_ctis,
                                   'controller': {'pressure_rate_kpa_per_s': 50.0}})
     with Peer(domain_id) as peer:
         w = Watch(peer)
-        truth = peer.collect(*itf.TRUTH_PRESSURE[:2], deep(itf.TRUTH_PRESSURE[2]))
+        measured = peer.collect(*itf.PRESSURE_SENSOR[:2], deep(itf.PRESSURE_SENSOR[2]))
         loop = start(tmp_path, domain_id, commands, 'restart_pressure')
         try:
             alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
@@ -577,21 +577,22 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
                           'the restarted controller')
         finally:
             loop.stop()
-    # The tyre pressure when the restarted controller's first command went out: the tyre may
-    # still be settling towards the last setpoint the old controller sent while the new one
-    # starts (1-3 s, more on a loaded machine). The Peer may lag behind, so samples are
-    # picked by stamp, not by arrival.
+    # The pressure the restarted controller measured before its first command: it holds the
+    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure, stamps
+    # up to load_timeout_s, 1 s, old). Compared with the measurements, not with the truth at
+    # the command's stamp: on a loaded machine the simulator stalls for seconds and then
+    # steps the plant through them at once, stamping those steps back over the stall, so the
+    # truth at a stamp is not what the tyre had when the controller measured it (seen: 18 kPa
+    # off, with truth samples 4 s apart).
     first_msg = new_commands()[0]
-    at = [m for m in truth if stamp_ns(m) <= stamp_ns(first_msg)]
-    sample = max(at, key=stamp_ns)
-    # The truth sample is the one just before (100 Hz): not one the Peer received seconds
-    # earlier, before a gap (its reader is deep, ros_helpers.deep).
-    assert stamp_ns(first_msg) - stamp_ns(sample) <= NS // 10, 'no truth sample just before'
-    held = sample.fluid_pressure
-    assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
     first = first_msg.fluid_pressure
-    assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, ' \
-        f'tyre at {held / 1e3:.1f} kPa when it was sent'
+    near = [m.fluid_pressure for m in measured
+            if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= NS]
+    assert near, 'no tyre pressure measured in the second before the first command'
+    held = min(near, key=lambda p: abs(p - first))
+    assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
+    assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, tyre measured ' \
+        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa in the second before'
 
 
 def test_fault_process_is_seeded_and_has_the_set_fractions():
