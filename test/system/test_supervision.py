@@ -23,14 +23,14 @@ def _wait_for_node(peer, name, timeout=START_TIMEOUT_S):
     return peer.spin_until(lambda: name in peer.node.get_node_names(), timeout)
 
 
-def _double_sigint(proc, gap_s=0.05):
+def _double_sigint(proc, gap_s=0.05, timeout=REACT_TIMEOUT_S):
     os.killpg(proc.proc.pid, signal.SIGINT)
     time.sleep(gap_s)                   # the gap between the two signals is what is tested
     try:
         os.killpg(proc.proc.pid, signal.SIGINT)
     except ProcessLookupError:
         pass                            # already gone: fine
-    return proc.proc.wait(REACT_TIMEOUT_S)
+    return proc.proc.wait(timeout)
 
 
 @pytest.mark.parametrize('node', ['simulator', 'estimator', 'controller'])
@@ -55,7 +55,9 @@ def test_sigint_while_starting_up_exits_0(delay_s, domain_id, tmp_path):
     proc = NodeProcess('estimator', domain_id=domain_id, log_path=str(log)).start()
     try:
         time.sleep(delay_s)
-        code = _double_sigint(proc)
+        # A signal noted during the imports ends the process once they are done: it exits
+        # within a start-up (25 s measured at a load average of 15), not at once.
+        code = _double_sigint(proc, timeout=START_TIMEOUT_S)
     finally:
         proc.stop()
     assert code == 0, log.read_text()[-2000:]
