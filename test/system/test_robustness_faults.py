@@ -578,21 +578,22 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
         finally:
             loop.stop()
     # The pressure the restarted controller measured before its first command: it holds the
-    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure, stamps
-    # up to load_timeout_s, 1 s, old). Compared with the measurements, not with the truth at
-    # the command's stamp: on a loaded machine the simulator stalls for seconds and then
-    # steps the plant through them at once, stamping those steps back over the stall, so the
-    # truth at a stamp is not what the tyre had when the controller measured it (seen: 18 kPa
-    # off, with truth samples 4 s apart).
+    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure; the
+    # measurements of the 5 s before it, the tyre held since the kill: a Peer starved of CPU
+    # loses best-effort samples, a whole second of them seen). Compared with them, not with
+    # the truth at the command's stamp: on a loaded machine the simulator stalls for seconds
+    # and then steps the plant through them at once, stamping those steps back over the
+    # stall, so the truth at a stamp is not what the tyre had when the controller measured it
+    # (seen: 18 kPa off, with truth samples 4 s apart).
     first_msg = new_commands()[0]
     first = first_msg.fluid_pressure
     near = [m.fluid_pressure for m in measured
-            if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= NS]
-    assert near, 'no tyre pressure measured in the second before the first command'
+            if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= 5 * NS]
+    assert near, 'no tyre pressure measured in the 5 s before the first command'
     held = min(near, key=lambda p: abs(p - first))
     assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
     assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, tyre measured ' \
-        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa in the second before'
+        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa in the 5 s before'
 
 
 def test_fault_process_is_seeded_and_has_the_set_fractions():
