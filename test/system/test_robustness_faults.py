@@ -589,7 +589,10 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
     first = first_msg.fluid_pressure
     near = [m.fluid_pressure for m in measured
             if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= 5 * NS]
-    assert near, 'no tyre pressure measured in the 5 s before the first command'
+    assert near, ('no tyre pressure measured in the 5 s before the first command; offsets '
+                  'of the nearest (s): ' + str(sorted(
+                      (stamp_ns(m) - stamp_ns(first_msg)) / NS for m in measured)[:3]) +
+                  f' of {len(measured)}')
     held = min(near, key=lambda p: abs(p - first))
     assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
     assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, tyre measured ' \
