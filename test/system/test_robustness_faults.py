@@ -591,7 +591,8 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
             if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= 5 * NS]
     assert near, ('no tyre pressure measured in the 5 s before the first command; offsets '
                   'of the nearest (s): ' + str(sorted(
-                      (stamp_ns(m) - stamp_ns(first_msg)) / NS for m in measured)[:3]) +
+                      ((stamp_ns(m) - stamp_ns(first_msg)) / NS for m in measured),
+                      key=abs)[:3]) +
                   f' of {len(measured)}')
     held = min(near, key=lambda p: abs(p - first))
     assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
