@@ -54,8 +54,8 @@ SCHEMA = [
           'from its arrival): stale, safe state; the estimator flags its own estimates invalid '
           'when its sensors fall silent', 's', 1e-3, 60.0),
     Param('max_estimate_age_s', 0.0, 'Estimates stamped older than this (against the node '
-          'clock) are refused (stale_stamp); 0: by actuation, force 0.15 s (inside the shipped '
-          "gains' 163-168 ms delay margin), pressure 0.6 s (the estimator's 0.5 s history of "
+          'clock) are refused (stale_stamp); 0: by actuation, force 0.1 s (inside the shipped '
+          "gains' 163-168 ms delay margin, leaving 60 ms for the command's way back), pressure 0.6 s (the estimator's 0.5 s history of "
           'lagged measurements, inside the 0.70 s delay margin of the CTIS loop)',
           's', 0.0, 60.0),
     Param('watchdog_period_s', 0.05, 'Period of the staleness check (node clock)', 's', 1e-3,
@@ -97,7 +97,7 @@ SCHEMA = [
 #: 0.70 s delay margin of the pressure loop with the shipped gains on loose sand (unbounded
 #: up to 2 s on dense sand; ``core.tuning.delay_margin(..., 'pressure', max_delay_s=2,
 #: duration_s=60, dt=0.005)``, 10 ms resolution).
-AUTO_MAX_ESTIMATE_AGE_S = {'force': 0.15, 'pressure': 0.6}
+AUTO_MAX_ESTIMATE_AGE_S = {'force': 0.1, 'pressure': 0.6}
 
 
 def max_estimate_age_s(v):
