@@ -55,8 +55,9 @@ SCHEMA = [
           'when its sensors fall silent', 's', 1e-3, 60.0),
     Param('max_estimate_age_s', 0.0, 'Estimates stamped older than this (against the node '
           'clock) are refused (stale_stamp); 0: by actuation, force 0.1 s (inside the shipped '
-          "gains' 163-168 ms delay margin, leaving 60 ms for the command's way back), pressure 0.6 s (the estimator's 0.5 s history of "
-          'lagged measurements, inside the 0.70 s delay margin of the CTIS loop)',
+          "gains' 163-168 ms delay margin, leaving 60 ms for the command's way back), "
+          "pressure 0.6 s (the estimator's 0.5 s history of lagged measurements, inside the "
+          '0.70 s delay margin of the CTIS loop)',
           's', 0.0, 60.0),
     Param('watchdog_period_s', 0.05, 'Period of the staleness check (node clock)', 's', 1e-3,
           10.0, read_only=True),
