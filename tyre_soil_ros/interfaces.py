@@ -44,6 +44,12 @@ def subscription(node, topic, callback, raw=False):
 #: effort, the rest reliable).
 RELIABLE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
+#: Ground truth: reliable, keep last 100: a second of samples at the default 100 Hz. A
+#: reliable writer keeps only its history depth for a reader to acknowledge, so with 10 an
+#: evaluation reader a tenth of a second behind (a loaded machine) lost samples (81 Hz of 100
+#: measured at a load average of 8); memory: 100 small messages per topic.
+EVALUATION = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE)
 #: Sensor streams: best effort, keep last 5 (rclpy's qos_profile_sensor_data).
 SENSOR = qos_profile_sensor_data
 
@@ -68,14 +74,14 @@ SPEED_SENSOR = Topic('sensors/speed', TwistStamped, SENSOR)
 # -- simulator: ground truth (evaluation only; estimator and controller never read it) ------
 #: JointState, names ['wheel', 'soil', 'subsoil']: position (m), velocity (m/s),
 #: effort = force in the element below each mass (tyre, soil, sub-soil spring+damper, N).
-TRUTH_STATE = Topic('ground_truth/joint_states', JointState, RELIABLE)
-TRUTH_SINKAGE = Topic('ground_truth/sinkage', Vector3Stamped, RELIABLE)            # x: Zs (m)
-TRUTH_DEFLECTION = Topic('ground_truth/deflection', Vector3Stamped, RELIABLE)      # x: Zw-Zs (m)
-TRUTH_STIFFNESS = Topic('ground_truth/soil_stiffness', Vector3Stamped, RELIABLE)   # x: N/m
-TRUTH_PRESSURE = Topic('ground_truth/tyre_pressure', FluidPressure, RELIABLE)      # Pa
+TRUTH_STATE = Topic('ground_truth/joint_states', JointState, EVALUATION)
+TRUTH_SINKAGE = Topic('ground_truth/sinkage', Vector3Stamped, EVALUATION)          # x: Zs (m)
+TRUTH_DEFLECTION = Topic('ground_truth/deflection', Vector3Stamped, EVALUATION)    # x: Zw-Zs (m)
+TRUTH_STIFFNESS = Topic('ground_truth/soil_stiffness', Vector3Stamped, EVALUATION)  # x: N/m
+TRUTH_PRESSURE = Topic('ground_truth/tyre_pressure', FluidPressure, EVALUATION)    # Pa
 #: Vector3Stamped: x = the tyre's contact force on the soil (N, 0 while the wheel is
 #: airborne), y = 0, z = 1.0 in contact, 0.0 airborne (the tyre cannot pull the soil).
-TRUTH_CONTACT = Topic('ground_truth/contact', Vector3Stamped, RELIABLE)
+TRUTH_CONTACT = Topic('ground_truth/contact', Vector3Stamped, EVALUATION)
 
 # -- estimator -> controller ----------------------------------------------------------------
 ESTIMATE_SINKAGE = Topic('estimate/sinkage', Vector3Stamped, RELIABLE)             # x m, y sigma
