@@ -130,9 +130,12 @@ def test_bringup_gives_up_on_a_node_that_keeps_dying(domain_id, tmp_path):
             deadline = time.monotonic() + START_TIMEOUT_S
             while time.monotonic() < deadline and 'giving up' not in log.read_text():
                 peer.spin_for(0.2)
+            # The simulator still publishes after the give-up. The controller can die
+            # three times before the simulator's own start-up is over (0.2 s respawns
+            # against its 2.2 s start-up under a hog), so its samples are waited for
+            # within a start-up, not a fixed second.
             n = len(wheel)
-            peer.spin_for(1.0)
-            running = len(wheel) > n        # the simulator still publishes
+            running = peer.spin_until(lambda: len(wheel) > n + 10, START_TIMEOUT_S)
             code = _double_sigint(proc)
         finally:
             proc.stop()
