@@ -118,15 +118,35 @@ def stamp_ns(stamp):
     return stamp.sec * NS + stamp.nanosec
 
 
-class LoopPeer:
+class BenchPeer:
+    """A node on a private Context with its executor: the bench's in-process observer."""
+
+    def __init__(self, name, domain_id):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds, until=None):
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if until is not None and until():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return until() if until is not None else True
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+class LoopPeer(BenchPeer):
     """In-process observer of the loop on a private Context."""
 
     def __init__(self, domain_id):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('bench_loop_peer', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('bench_loop_peer', domain_id)
         self.wheel, self.command, self.diag, self.estimate = [], [], [], []
         self.est_diag = []
         topic, msg_type, qos = itf.WHEEL_SENSOR
@@ -165,19 +185,6 @@ class LoopPeer:
         self.diag.clear()
         self.estimate.clear()
         self.est_diag.clear()
-
-    def spin_for(self, seconds, until=None):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            if until is not None and until():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return until() if until is not None else True
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def percentiles(values, scale=1.0):

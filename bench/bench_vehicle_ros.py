@@ -41,12 +41,10 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from bench_ros_loop import (LOG_DIR, node_env, proc_cpu_s, proc_memory_mb,  # noqa: E402
+from bench_ros_loop import (BenchPeer, LOG_DIR, node_env, proc_cpu_s, proc_memory_mb,  # noqa: E402
                             slug, stamp_ns)
 from common import machine_info, table, write_result  # noqa: E402
 
-import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
 from tyre_soil_ros import interfaces as itf  # noqa: E402
 from tyre_soil_ros.bringup import (find_executable, Loop, node_command,  # noqa: E402
@@ -104,15 +102,11 @@ def hosted_commands(wheels, rates, executor='events'):
             'planner': base + ['--role', 'planner']}
 
 
-class VehiclePeer:
+class VehiclePeer(BenchPeer):
     """In-process observer of every wheel on a private Context."""
 
     def __init__(self, domain_id, wheels):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('bench_vehicle_peer', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__('bench_vehicle_peer', domain_id)
         self.wheels = wheels
         self.estimates = {w: 0 for w in wheels}
         self.commands = {w: 0 for w in wheels}
@@ -144,19 +138,6 @@ class VehiclePeer:
             for wheel in store:
                 store[wheel] = 0
         self.diag.clear()
-
-    def spin_for(self, seconds, until=None):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            if until is not None and until():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return until() if until is not None else True
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _rate(diag, key, match):
