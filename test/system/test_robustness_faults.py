@@ -60,11 +60,13 @@ def kill9(loop, name):
     proc.wait(5.0)
 
 
-def restart(loop, name):
+def restart(loop, name, command=None):
+    """Start ``name`` again (its first command, or ``command``)."""
     out = open(os.path.join(loop.log_dir, f'{name}.restarted.log'), 'wb')
     loop._logs.append(out)
-    loop.processes[name] = subprocess.Popen(loop.commands[name], env=loop.env, stdout=out,
-                                            stderr=subprocess.STDOUT, start_new_session=True)
+    loop.processes[name] = subprocess.Popen(command or loop.commands[name], env=loop.env,
+                                            stdout=out, stderr=subprocess.STDOUT,
+                                            start_new_session=True)
 
 
 def set_params(peer, node, **values):
@@ -549,6 +551,9 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
         assert abs(b.position[out] - a.position[out]) <= FORCE_RATE_N_S * dt + 1e-6
 
 
+RESTART_RATE_KPA_S = 2.0
+
+
 # Found by this test: a restarted controller used to hold nominal_pressure_kpa (276 kPa)
 # instead of the pressure the tyre had, a 153 kPa step with pressure actuation.
 def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_path):
@@ -559,6 +564,14 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
     commands = loop_config(plant='pressure', actuation='pressure',
                            extra={'simulator': fast_ctis,
                                   'controller': {'pressure_rate_kpa_per_s': 50.0}})
+    # The restarted controller moves its setpoint slowly: the Peer may not see its first
+    # commands (published before DDS has matched the new writer with the Peer's reader), so
+    # the first one seen may be a closed-loop one, up to RESTART_RATE_KPA_S x its time since
+    # the restart away from the hold; the bug's jump to the nominal is ~150 kPa.
+    restarted_command = loop_config(
+        plant='pressure', actuation='pressure',
+        extra={'simulator': fast_ctis,
+               'controller': {'pressure_rate_kpa_per_s': RESTART_RATE_KPA_S}})['controller']
     with Peer(domain_id) as peer:
         w = Watch(peer)
         measured = peer.collect(*itf.PRESSURE_SENSOR[:2], deep(itf.PRESSURE_SENSOR[2]))
@@ -569,7 +582,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
             kill9(loop, 'controller')
             peer.spin_for(1.0)
             t_restart = peer.node.get_clock().now().nanoseconds
-            restart(loop, 'controller')
+            restart(loop, 'controller', restarted_command)
 
             def new_commands():      # stamps of the restarted controller are all later
                 return [m for m in w.pressure if stamp_ns(m) > t_restart]
@@ -596,7 +609,10 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
                   f' of {len(measured)}')
     held = min(near, key=lambda p: abs(p - first))
     assert held < 250e3, 'the loop had not moved the pressure (test has no power)'
-    assert abs(first - held) <= 5e3, f'first command {first / 1e3:.1f} kPa, tyre measured ' \
+    since_s = (stamp_ns(first_msg) - t_restart) / NS
+    bound = 5e3 + RESTART_RATE_KPA_S * 1e3 * max(since_s, 0.0)
+    assert abs(first - held) <= bound, f'first command seen {first / 1e3:.1f} kPa ' \
+        f'{since_s:.2f} s after the restart (bound {bound / 1e3:.1f} kPa), tyre measured ' \
         f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa in the 5 s before'
 
 
