@@ -13,10 +13,18 @@ vehicle_planner:
     preview: true
     preview_margin_s: 5.0                   # s
     compressor_budget: true
-    speed_margin_kmh: 5.0                   # km/h
-    advisory_tolerance_kpa: 3.0             # kPa
     deadband_kpa: 1.0                       # kPa
     decision_period_s: 0.1                  # s; read-only
     speed_timeout_s: 0.5                    # s
     frame_id: 'base_link'                   # read-only
     diagnostics_period_s: 1.0               # s; read-only
+    speed_table_names: ['emergency', 'mud_sand_snow', 'cross_country', 'highway']
+    speed_table_pressures_kpa: [63.69230769230769, 84.92307692307692, 144.36923076923077, 276.0]  # kPa
+    speed_table_max_speeds_kmh: [8.0, 16.0, 48.0, 105.0]  # km/h
+    max_deflection_ratio: 0.35
+    max_soil_stress_kpa: 0.0                # kPa
+    ctis_min_kpa: 100.0                     # kPa
+    ctis_max_kpa: 700.0                     # kPa
+    speed_margin_kmh: 5.0                   # km/h
+    standstill_speed_mps: 0.1               # m/s
+    advisory_tolerance_kpa: 3.0             # kPa

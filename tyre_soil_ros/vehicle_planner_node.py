@@ -7,6 +7,9 @@ distance: the key of the preview map) and ``vehicle/compressor/reserve``. Every
 ``decision_period_s`` (node clock) it publishes each wheel's ``command/tyre_pressure``
 (its channel's setpoint, Pa), ``vehicle/speed_advisory`` (m/s, the lowest channel's),
 ``vehicle/planner/setpoints`` (one entry per CTIS channel) and ~1 Hz ``/diagnostics``.
+Its safety limits are parameters, as the single-wheel planner's: a change that loosens one
+is refused while the vehicle moves (the reason names the parameter, its old and new value);
+accepted limit changes are logged and reported on /diagnostics.
 The logic is :class:`~tyre_soil_ros.loop.vehicle_planner.VehiclePlannerLoop`; the decision
 :class:`~tyre_soil_ros.core.vehicle_planner.VehiclePlanner` (doc/vehicle.md). It replaces
 the per-wheel planners (run one or the other on the command topics).
@@ -19,6 +22,7 @@ from rclpy.node import Node
 
 from . import conversions as conv
 from . import interfaces as itf
+from . import node_main
 from .loop.vehicle_planner import VehiclePlannerLoop
 from .ros_params import ParameterSet
 from .schemas.vehicle_planner import load_planner_vehicle, SCHEMA
@@ -34,7 +38,8 @@ class VehiclePlannerNode(Node):
         v = self.params.values
         self.vehicle = load_planner_vehicle(v)
         self.loop = VehiclePlannerLoop(self.vehicle, v)
-        self.params.bind(None, self.loop.configure)
+        self.params.bind(lambda c: self.loop.check_parameters(c, self.now_ns()),
+                         self._on_change)
         self._frame = v['frame_id']
         self._pub_cmd = {}
         for wheel in self.vehicle.wheels:
@@ -59,6 +64,9 @@ class VehiclePlannerNode(Node):
             f'vehicle planner: {self.vehicle.name}, channels '
             f'{", ".join(self.vehicle.pressure_groups())}, preview '
             f'{"on" if v["preview"] else "off"}, every {v["decision_period_s"]:g} s')
+
+    def _on_change(self, changed):
+        node_main.apply_actions(self, self.loop.configure(changed), None)
 
     @property
     def nodes(self):
@@ -127,7 +135,7 @@ class VehiclePlannerNode(Node):
 
     def diagnostic_status(self):
         """The node's DiagnosticStatus."""
-        level, message, values = self.loop.status()
+        level, message, values = self.loop.status(self.now_ns())
         values = dict(values, parameter_rejections=self.params.rejections,
                       last_parameter_rejection=self.params.last_rejection)
         return conv.make_status(f'{self.get_name()}: vehicle planner',

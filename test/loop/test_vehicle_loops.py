@@ -211,3 +211,86 @@ def test_a_rear_wheel_past_a_mapped_change_is_decided_on_the_map_until_it_estima
     loop.configure({'preview': False})
     estimate('rr', dense, 4)
     assert loop.soil_for_decision('rr').n == pytest.approx(dense.n)
+
+
+# -- the vehicle planner's safety limits (the single-wheel planner's rule) ----------------
+def _moving(speed_mps=60 / 3.6, **overrides):
+    values = {p.name: p.default for p in PLANNER_SCHEMA}
+    values.update(overrides)
+    loop = VehiclePlannerLoop(load_vehicle(), values)
+    for w in loop.vehicle.wheels:
+        loop.on_pressure(w, 276.0, 0)
+    loop.on_speed(speed_mps, 0)
+    return loop, values
+
+
+def test_a_tighter_speed_table_while_moving_is_accepted_and_raises_the_lower_limit():
+    loop, values = _moving()
+    before = loop.decide(0).decision.groups
+    # At 60 + 5 km/h the highway setting binds: p_min = 276 kPa (F / 16929)^(1/0.657) at each
+    # axle's load, proportional to the table's pressure (schemas/planner.py).
+    table = list(values['speed_table_pressures_kpa'])
+    table[-1] = 300.0
+    candidate = dict(values, speed_table_pressures_kpa=table)
+    assert loop.check_parameters(candidate, 0) is None
+    events = loop.configure(candidate)
+    assert [e.level for e in events] == ['info'] and 'speed_table' in events[0].text
+    assert '(tightened) at speed 16.67 m/s' in events[0].text
+    after = loop.decide(0).decision.groups
+    for group in before:
+        assert before[group].lower_constraint == 'speed_min_pressure'
+        assert after[group].lower_kpa == pytest.approx(before[group].lower_kpa * 300 / 276,
+                                                       rel=1e-12)
+        # A rise the limit demands is commanded at once (the setpoint never below it).
+        assert after[group].setpoint_kpa >= after[group].lower_kpa
+    status = loop.status(0)[2]
+    assert status['limit_tightenings'] == 1 and status['limit_loosenings'] == 0
+    assert status['standstill'] is False
+
+
+@pytest.mark.parametrize('change, text', [
+    ({'max_deflection_ratio': 0.5}, 'max_deflection_m 0.0762125 -> 0.108875 (loosened)'),
+    ({'ctis_min_kpa': 80.0}, 'ctis_min_kpa 100 -> 80 (loosened)'),
+    ({'speed_margin_kmh': 0.0}, 'speed_margin_kmh 5 -> 0 (loosened)'),
+    ({'speed_table_max_speeds_kmh': [8.0, 16.0, 48.0, 120.0]}, 'speed_table ['),
+])
+def test_a_loosening_while_moving_is_refused_naming_parameter_and_bound(change, text):
+    loop, values = _moving()
+    planner = loop.planner
+    reason = loop.check_parameters(dict(values, **change), 0)
+    assert reason.startswith('refused: loosening a safety limit while the vehicle moves at '
+                             '16.67 m/s (standstill below 0.1 m/s)')
+    assert text in reason
+    assert loop.rejections['loosen_while_moving'] == 1
+    assert loop.values == values and loop.planner is planner
+
+
+def test_the_compaction_limit_is_tightened_moving_and_loosened_only_at_standstill():
+    loop, values = _moving(speed_mps=10 / 3.6)
+    limited = dict(values, max_soil_stress_kpa=600.0)            # off -> 600 kPa: tighter
+    assert loop.check_parameters(limited, 0) is None
+    loop.configure(limited)
+    assert loop.model.limits.max_stress_kpa == 600.0
+    off = dict(limited, max_soil_stress_kpa=0.0)                 # 600 kPa -> off: looser
+    assert 'max_stress_kpa 600 -> inf (loosened)' in loop.check_parameters(off, 0)
+    loop.on_speed(0.05, 0)                                       # below 0.1 m/s
+    assert loop.check_parameters(off, NS // 10) is None
+    events = loop.configure(off)
+    assert [(e.level, e.text) for e in events] == [
+        ('warning', 'limit loosened at standstill: max_stress_kpa 600 -> inf (loosened) at '
+                    'speed 0.05 m/s')]
+    status = loop.status(NS // 10)[2]
+    assert status['limit_loosenings'] == 1 and status['standstill'] is True
+    assert status['last_limit_loosening'].startswith('max_stress_kpa 600 -> inf')
+    # A stale speed (older than speed_timeout_s 0.5 s) is not standstill.
+    assert 'the speed is unknown or stale' in loop.check_parameters(limited | {
+        'max_deflection_ratio': 0.5}, NS)
+
+
+def test_limits_that_leave_a_wheel_no_pressure_are_refused_even_at_standstill():
+    loop, values = _moving(speed_mps=0.0)
+    # 300 kPa of allowable stress is below what the highway setting's 276 kPa gives.
+    reason = loop.check_parameters(dict(values, max_soil_stress_kpa=300.0), 0)
+    assert 'no admissible pressure' in reason and 'max_soil_stress' in reason
+    reason = loop.check_parameters(dict(values, ctis_min_kpa=500.0, ctis_max_kpa=400.0), 0)
+    assert 'ctis_min_kpa = 500 must be below' in reason

@@ -124,6 +124,59 @@ def test_the_vehicle_planner_commands_every_wheel_on_its_own_topic(domain_id):
             ctx.close()
 
 
+def test_the_vehicle_planner_refuses_a_loosening_over_the_service_while_moving(domain_id):
+    from rcl_interfaces.srv import SetParameters
+    from tyre_soil_ros.vehicle_planner_node import VehiclePlannerNode
+    ctx = Context(domain_id)
+    with Peer(domain_id) as peer:
+        speed = peer.node.create_publisher(itf.VEHICLE_SPEED.type, itf.VEHICLE_SPEED.name,
+                                           itf.VEHICLE_SPEED.qos)
+        client = peer.node.create_client(SetParameters, '/vehicle_planner/set_parameters')
+        try:
+            node = VehiclePlannerNode(context=ctx.context)
+            ctx.add(node.nodes)
+            loop = node.loop
+
+            def drive(mps):
+                def sent():
+                    speed.publish(conv.make_speed(conv.ns_to_stamp(node.now_ns()),
+                                                  'base_link', mps))
+                    return loop.speed_mps == mps
+                assert ctx.spin(peer, sent, 30.0)
+
+            def request(**values):
+                assert ctx.spin(peer, client.service_is_ready, 30.0)
+                future = client.call_async(SetParameters.Request(parameters=[
+                    Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
+                # The speed keeps arriving while the request is answered (it must stay fresh).
+                assert ctx.spin(peer, lambda: (speed.publish(conv.make_speed(
+                    conv.ns_to_stamp(node.now_ns()), 'base_link', loop.speed_mps)) or True)
+                    and future.done(), 30.0)
+                return future.result().results[0]
+
+            def status():
+                return {kv.key: kv.value for kv in node.diagnostic_status().values}
+            drive(20.0)
+            result = request(max_deflection_ratio=0.5)
+            assert not result.successful
+            assert result.reason.startswith('refused: loosening a safety limit while the '
+                                            'vehicle moves at 20.00 m/s')
+            assert 'max_deflection_m 0.0762125 -> 0.108875 (loosened)' in result.reason
+            assert node.get_parameter('max_deflection_ratio').value == 0.35
+            assert status()['rejected_loosen_while_moving'] == '1'
+            assert request(max_deflection_ratio=0.3).successful          # tighter
+            assert loop.model.limits.max_deflection_ratio == 0.3
+            assert loop.planner.model is loop.model
+            drive(0.0)
+            assert request(max_deflection_ratio=0.5).successful          # at standstill
+            values = status()
+            assert values['limit_tightenings'] == '1' and values['limit_loosenings'] == '1'
+            assert values['last_limit_loosening'] == ('max_deflection_m 0.065325 -> 0.108875 '
+                                                      '(loosened) at speed 0.00 m/s')
+        finally:
+            ctx.close()
+
+
 def test_a_bad_route_file_stops_bringup_naming_file_and_key(tmp_path, capsys):
     bad = tmp_path / 'gap.yaml'
     bad.write_text("""\

@@ -26,7 +26,6 @@ speed is not standstill). Accepted limit changes are logged with old and new val
 (:meth:`PlannerLoop.configure`) and the last of each kind is on /diagnostics.
 """
 
-from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 import math
@@ -39,6 +38,7 @@ from ..core.pid import RateLimiter
 from ..core.profiles import get_profile, load_profiles
 from ..schemas.planner import build_model
 from .actions import Event, Status
+from .limit_guard import LimitGuard
 
 NS = 1_000_000_000
 KMH = 3.6                       # km/h per m/s
@@ -99,7 +99,7 @@ def guarded_changes(old, new):
     return out
 
 
-class PlannerLoop:
+class PlannerLoop(LimitGuard):
     """The planner's state and rules; see the module docstring. ``values``: the parameter
     values (:data:`tyre_soil_ros.schemas.planner.SCHEMA`)."""
 
@@ -126,23 +126,11 @@ class PlannerLoop:
         self.bounds = (math.nan, math.nan)
         self.decisions = 0
         self.decision_s_max = 0.0
-        self.tightenings = 0
-        self.loosenings = 0
-        self.last_tightening = ''
-        self.last_loosening = ''
-        self.limit_log = deque(maxlen=8)
+        self._init_limit_log()
         self.last_output = None
 
     # -- parameters -----------------------------------------------------------------------
-    def standstill(self, now_ns):
-        """True when a fresh measured speed is below ``standstill_speed_mps``."""
-        return (not self.speed_stale(now_ns)
-                and self.speed_mps < self.values['standstill_speed_mps'])
-
-    def _speed_text(self, now_ns):
-        if self.speed_stale(now_ns):
-            return 'the speed is unknown or stale'
-        return f'the vehicle moves at {self.speed_mps:.2f} m/s'
+    validate_candidate = staticmethod(validate)
 
     def limit_changes(self, candidate):
         """LimitChange list from the current values to ``candidate`` (ParameterError if the
@@ -150,21 +138,6 @@ class PlannerLoop:
         new_model = build_model(candidate)
         return (compare_limits(self.model.limits, new_model.limits)
                 + guarded_changes(self.values, candidate))
-
-    def check_parameters(self, candidate, now_ns):
-        """The node's validator: None, or the reason ``candidate`` (all values) is refused."""
-        reason = validate(candidate)
-        if reason:
-            return reason
-        loosened = [c for c in self.limit_changes(candidate) if not c.tightened]
-        if loosened and not self.standstill(now_ns):
-            self._reject('loosen_while_moving', 'refused loosening: '
-                         + '; '.join(c.text() for c in loosened))
-            return (f'refused: loosening a safety limit while {self._speed_text(now_ns)} '
-                    f'(standstill below {self.values["standstill_speed_mps"]:g} m/s): '
-                    + '; '.join(c.text() for c in loosened)
-                    + '. Stop the vehicle first; tightening is accepted at any speed')
-        return None
 
     def configure(self, values, now_ns):
         """Accepted parameter ``values`` (all of them); returns the events of the limit
@@ -175,20 +148,7 @@ class PlannerLoop:
         self.template = get_profile(self.values['strength_profile'], _library())
         if self.limiter is not None:
             self.limiter.rate = self.values['pressure_rate_kpa_per_s']
-        actions = []
-        speed = 'unknown' if self.speed_mps is None else f'{self.speed_mps:.2f} m/s'
-        for change in changes:
-            text = f'{change.text()} at speed {speed}'
-            self.limit_log.append(text)
-            if change.tightened:
-                self.tightenings += 1
-                self.last_tightening = text
-                actions.append(Event('info', f'limit tightened: {text}'))
-            else:
-                self.loosenings += 1
-                self.last_loosening = text
-                actions.append(Event('warning', f'limit loosened at standstill: {text}'))
-        return actions
+        return self.log_limit_changes(changes)
 
     def max_age_ns(self, source):
         """Oldest stamp (ns) accepted from ``source`` ('speed' or 'pressure')."""

@@ -19,22 +19,34 @@ a stale or missing speed is taken as the speed table's fastest setting (the high
 p_min: the conservative answer); a missing distance switches preview off for that
 decision. A decision that fails (no admissible pressure) holds the last setpoints and is
 counted.
+
+Parameters: the safety limits are the single-wheel planner's parameters
+(``schemas/vehicle_planner.py``) under its rule (:class:`~tyre_soil_ros.loop.limit_guard.
+LimitGuard`, shared with :class:`~tyre_soil_ros.loop.planner.PlannerLoop`):
+:meth:`VehiclePlannerLoop.check_parameters` is the node's validator; a change that loosens
+a limit is refused unless the vehicle stands still (a fresh ``vehicle/speed`` below
+``standstill_speed_mps``), naming the parameter with its old and new value; accepted limit
+changes are logged with old and new values and the last of each kind is on /diagnostics.
 """
 
 import math
 from typing import NamedTuple
 
 from ..core.errors import ParameterError
-from ..core.mobility import bekker_soil
+from ..core.mobility import bekker_soil, compare_limits
 from ..core.profiles import get_profile, load_library
 from ..core.vehicle_planner import PlannerConfig, SoilMap, VehiclePlanner
+from ..schemas.vehicle_planner import build_vehicle_model
+from .limit_guard import LimitGuard
+from .planner import guarded_changes
 
 NS = 1_000_000_000
 #: The soil whose strength (c, phi) the Bekker estimates are wrapped in (unused by the
 #: decision, which needs only k and n; the single-wheel planner's default).
 STRENGTH_PROFILE = 'paper_loose_sand'
 #: Rejection reasons counted on /diagnostics.
-REASONS = ('not_finite', 'negative', 'out_of_range', 'stale', 'invalid', 'decision_failed')
+REASONS = ('not_finite', 'negative', 'out_of_range', 'stale', 'invalid', 'decision_failed',
+           'loosen_while_moving')
 
 
 class Decision(NamedTuple):
@@ -57,13 +69,16 @@ def planner_config(values):
                          deadband_kpa=values['deadband_kpa'])
 
 
-class VehiclePlannerLoop:
+class VehiclePlannerLoop(LimitGuard):
     """The vehicle planner without ROS (module docstring)."""
 
     def __init__(self, vehicle, values):
         self.vehicle = vehicle
         self.values = dict(values)
-        self.planner = VehiclePlanner(vehicle, config=planner_config(values))
+        self.model = build_vehicle_model(self.values, vehicle)
+        self.planner = VehiclePlanner(vehicle, model=self.model,
+                                      config=planner_config(self.values))
+        self._init_limit_log()
         self.template = get_profile(STRENGTH_PROFILE, load_library())
         self.front = tuple(vehicle.axles[0].wheels)
         self.soil_map = SoilMap()
@@ -82,10 +97,44 @@ class VehiclePlannerLoop:
         self.last = None
         self.decision_s = []
 
+    # -- parameters -----------------------------------------------------------------------
+    @property
+    def speed_mps(self):
+        """The last valid vehicle speed (m/s), None before any."""
+        return None if self.speed is None else self.speed[0]
+
+    def speed_stale(self, now_ns):
+        """True when no valid vehicle speed arrived within ``speed_timeout_s``."""
+        return not self._fresh(self.speed, now_ns)
+
+    def validate_candidate(self, candidate):
+        """None, or the reason the values cannot build the vehicle's model and settings."""
+        try:
+            build_vehicle_model(candidate, self.vehicle)
+            planner_config(candidate)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
+    def limit_changes(self, candidate):
+        """LimitChange list from the current values to ``candidate`` (all values)."""
+        new_model = build_vehicle_model(candidate, self.vehicle)
+        return (compare_limits(self.model.limits, new_model.limits)
+                + guarded_changes(self.values, candidate))
+
+    def _reject(self, reason, text):
+        self.rejected('parameters', reason, text)
+
     def configure(self, values):
-        """Apply accepted parameter changes (the planner's settings)."""
-        self.values.update(values)
-        self.planner = VehiclePlanner(self.vehicle, config=planner_config(self.values))
+        """Apply accepted parameter changes (any subset of the values); returns the events
+        of the limit changes (old and new values, :meth:`log_limit_changes`)."""
+        candidate = dict(self.values, **values)
+        changes = self.limit_changes(candidate)
+        self.values = candidate
+        self.model = build_vehicle_model(self.values, self.vehicle)
+        self.planner = VehiclePlanner(self.vehicle, model=self.model,
+                                      config=planner_config(self.values))
+        return self.log_limit_changes(changes)
 
     # -- inputs ---------------------------------------------------------------------------
     def rejected(self, source, reason, text=''):
@@ -202,12 +251,17 @@ class VehiclePlannerLoop:
                              decision.max_safe_speed_kmh / 3.6, decision)
         return self.last
 
-    def status(self):
-        """(level, message, values) of /diagnostics."""
+    def status(self, now_ns=None):
+        """(level, message, values) of /diagnostics (``now_ns``: to report standstill)."""
         values = {'vehicle': self.vehicle.name, 'decisions': self.decisions,
                   'preview_decisions': self.preview_decisions,
                   'soil_map_entries': len(self.soil_map),
-                  'preview': self.values['preview']}
+                  'preview': self.values['preview'],
+                  'limit_tightenings': self.tightenings, 'limit_loosenings': self.loosenings,
+                  'last_limit_tightening': self.last_tightening,
+                  'last_limit_loosening': self.last_loosening}
+        if now_ns is not None:
+            values['standstill'] = self.standstill(now_ns)
         for reason, count in self.rejections.items():
             values[f'rejected_{reason}'] = count
         values['last_rejection'] = self.last_rejection
