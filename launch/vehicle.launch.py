@@ -2,10 +2,13 @@
 
     ros2 launch tyre_soil_ros vehicle.launch.py vehicle:=feda_4x4 route:=demo_route \
         wheels:=fl,fr,rl,rr use_sim_time:=false preview:=true
+    ros2 launch tyre_soil_ros vehicle.launch.py actuation:=none      # passive: no planner
 
 The same three processes as the venv ``bringup --vehicle``: ``vehicle_simulator`` (every
 wheel's simulator node, the route, the shared compressor), ``vehicle_host --role
 estimator`` (one estimator per wheel in /wheel_<id>, one executor) and ``vehicle_planner``.
+``actuation:=none`` drives the vehicle passive (as ``bringup --vehicle --actuation none``):
+no planner, every tyre held at the rated pressure of its static load.
 ``vehicle`` and ``route`` are shipped names (config/vehicles, config/routes) or paths;
 ``wheels`` must list the vehicle file's wheels (feda_6x6: fl,fr,ml,mr,rl,rr). A process that
 dies is started again after ``respawn_delay`` seconds (launch's respawn). No ``name`` is
@@ -39,7 +42,11 @@ def _processes(context):
     vehicle, route = _file('vehicle', get('vehicle')), _file('route', get('route'))
     common = {'use_sim_time': sim_time}
     host_params = ['--param', f'use_sim_time={"true" if sim_time else "false"}']
-    return [
+    actuation = get('actuation')
+    if actuation not in ('pressure', 'none'):
+        raise ValueError(f'actuation:={actuation}: expected pressure (the vehicle planner) '
+                         'or none (passive)')
+    processes = [
         Node(package='tyre_soil_ros', executable='vehicle_simulator',
              output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
              parameters=[{'vehicle_file': vehicle, 'route_file': route,
@@ -53,6 +60,7 @@ def _processes(context):
              parameters=[{**common, 'vehicle_file': vehicle,
                           'preview': get('preview').lower() == 'true'}]),
     ]
+    return processes if actuation == 'pressure' else processes[:2]
 
 
 def generate_launch_description():
@@ -67,6 +75,9 @@ def generate_launch_description():
                               description='start part-way along the route (s)'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='the simulator publishes /clock, others follow it'),
+        DeclareLaunchArgument('actuation', default_value='pressure',
+                              description='pressure: the vehicle planner commands the CTIS; '
+                              'none: passive (no planner)'),
         DeclareLaunchArgument('preview', default_value='true',
                               description='the rear axle uses the front axle\'s soil'),
         OpaqueFunction(function=_processes),

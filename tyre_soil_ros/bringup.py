@@ -19,7 +19,13 @@ The vehicle (``--vehicle FILE`` and/or ``--route FILE``, shipped names or paths)
 processes, not three per wheel: ``vehicle_simulator`` (every wheel's plant, the shared
 compressor, the route), ``vehicle_host --role estimator`` (one estimator per wheel in its
 namespace, one executor) and ``vehicle_planner`` (per-axle setpoints with preview); the
-supervision below is the same.
+supervision below is the same. ``--actuation none`` drives it passive: no planner, every
+tyre held at the rated pressure of its static load. ``--params-file NODE=FILE`` takes
+``vehicle_simulator``, ``estimator`` (every wheel's: its ``estimator``, ``/**`` and
+``/wheel_<id>/estimator`` sections) and ``vehicle_planner``.
+
+    bringup --vehicle feda_4x4 --route demo_route --actuation none     # passive
+    bringup --vehicle feda_4x4 --params-file vehicle_planner=my_limits.yaml
 
 Supervision: a node that dies is started again after ``--respawn-delay`` seconds (its
 parameters are those it was started with; the others keep running and hold their safe states
@@ -64,6 +70,9 @@ NODES = ('simulator', 'estimator', 'controller')
 MODES = {'paper': 'controller', 'optimal': 'planner'}
 #: Every node a --params-file may name.
 ALL_NODES = NODES + ('planner',)
+#: The vehicle's processes (``--vehicle``), the names its --params-file takes: the vehicle
+#: simulator, the host of the wheels' estimators, the vehicle planner.
+VEHICLE_NODES = ('vehicle_simulator', 'estimator', 'vehicle_planner')
 
 
 def share_directory():
@@ -266,10 +275,14 @@ def _vehicle_path(kind, text):
 
 
 def vehicle_commands(vehicle=None, route=None, sim_time=False, real_time_factor=1.0,
-                     route_start_s=0.0, preview=True, payload_n=None, extra=None):
-    """The commands of the vehicle's three processes (``extra``: {'vehicle_simulator' |
-    'estimator' | 'vehicle_planner': {key: value}}). Vehicle and route files are checked
-    here, so a bad one stops the start naming file and key."""
+                     route_start_s=0.0, preview=True, payload_n=None, extra=None,
+                     params_files=None, passive=False):
+    """The commands of the vehicle's processes (``extra``: {'vehicle_simulator' |
+    'estimator' | 'vehicle_planner': {key: value}}; ``params_files``: {one of
+    VEHICLE_NODES: file} instead of the shipped config/<node>.yaml, the arguments here
+    overriding it). ``passive``: no planner, every tyre held at the pressure it starts at
+    (the rated pressure of its static load, ``core.vehicle_sim.passive_pressures``). Vehicle
+    and route files are checked here, so a bad one stops the start naming file and key."""
     from .core.profiles import load_library
     from .core.route import load_route
     from .core.vehicle import load_vehicle
@@ -287,16 +300,30 @@ def vehicle_commands(vehicle=None, route=None, sim_time=False, real_time_factor=
                **extra.get('vehicle_planner', {})}
     estimator = [f'{k}={_ros_value(v)}' for k, v in {**common, **extra.get('estimator', {})}
                  .items()]
+    files = dict(params_files or {})
+    unknown = sorted(set(files) - set(VEHICLE_NODES))
+    if unknown:
+        raise ValueError(f'params file of {unknown[0]!r}: the vehicle\'s processes are '
+                         + ', '.join(VEHICLE_NODES))
 
-    def ros_args(values):
-        return ['--ros-args'] + [a for k, v in values.items()
-                                 for a in ('-p', f'{k}:={_ros_value(v)}')]
-    return {
-        'vehicle_simulator': [find_executable('vehicle_simulator'), *ros_args(sim)],
+    def ros_args(node, values):
+        # As node_command: the node's file (the shipped one by default), then the overrides.
+        path = files.get(node) or os.path.join(share_directory(), 'config', f'{node}.yaml')
+        return (['--ros-args'] + (['--params-file', path] if os.path.isfile(path) else [])
+                + [a for k, v in values.items() for a in ('-p', f'{k}:={_ros_value(v)}')])
+    host_file = ['--params-file', files['estimator']] if 'estimator' in files else []
+    commands = {
+        'vehicle_simulator': [find_executable('vehicle_simulator'),
+                              *ros_args('vehicle_simulator', sim)],
         'estimator': [find_executable('vehicle_host'), '--role', 'estimator', '--wheels',
-                      ','.join(wheels), *[a for item in estimator for a in ('--param', item)]],
-        'vehicle_planner': [find_executable('vehicle_planner'), *ros_args(planner)],
+                      ','.join(wheels), *host_file,
+                      *[a for item in estimator for a in ('--param', item)]],
+        'vehicle_planner': [find_executable('vehicle_planner'),
+                            *ros_args('vehicle_planner', planner)],
     }
+    if passive:
+        del commands['vehicle_planner']
+    return commands
 
 
 def build_parser():
@@ -304,10 +331,12 @@ def build_parser():
     parser.add_argument('--soil', default=LOOP_SOIL, help='soil profile at start')
     parser.add_argument('--plant', choices=('paper', 'pressure'), default='pressure')
     parser.add_argument('--actuation', choices=('none', 'force', 'pressure'),
-                        default='pressure', help='none: passive (no controller)')
-    parser.add_argument('--mode', choices=tuple(MODES), default='paper',
-                        help='paper: the PID controller (the paper\'s law); optimal: the '
-                        'mobility-optimal planner instead (needs --actuation pressure)')
+                        default='pressure', help='none: passive (no controller; with '
+                        '--vehicle no planner, every tyre held at its starting pressure)')
+    parser.add_argument('--mode', choices=tuple(MODES), default=None,
+                        help='paper (default): the PID controller (the paper\'s law); '
+                        'optimal: the mobility-optimal planner instead (needs --actuation '
+                        'pressure; the vehicle\'s only mode: its planner)')
     parser.add_argument('--scenario', choices=('constant', 'step', 'ramp', 'rough'),
                         default='step', help='wheel load scenario')
     parser.add_argument('--load', type=float, default=None, metavar='N', help='wheel load')
@@ -322,7 +351,8 @@ def build_parser():
     parser.add_argument('--log-dir', default=None, help='write each node\'s output here')
     parser.add_argument('--params-file', action='append', default=[], metavar='NODE=FILE',
                         help='parameter file of NODE instead of the shipped one (the '
-                        'command-line choices above still override it; may be repeated)')
+                        'command-line choices above still override it; may be repeated); '
+                        'with --vehicle NODE is one of ' + ', '.join(VEHICLE_NODES))
     vehicle = parser.add_argument_group('the vehicle (instead of one wheel)')
     vehicle.add_argument('--vehicle', default=None, metavar='FILE',
                          help='vehicle file or shipped name (feda_4x4, feda_6x6)')
@@ -346,25 +376,35 @@ def build_parser():
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    vehicle = bool(args.vehicle or args.route)
+    if vehicle and args.actuation == 'force':
+        parser.error('--vehicle: the vehicle\'s CTIS commands tyre pressures: --actuation '
+                     'pressure (the vehicle planner) or none (passive), not force')
+    if vehicle and args.mode == 'paper':
+        parser.error('--vehicle: the vehicle has no PID controller: --mode optimal (the '
+                     'vehicle planner, the default) or --actuation none (passive)')
+    names = VEHICLE_NODES if vehicle else ALL_NODES
     files = {}
     for item in args.params_file:
         node, sep, path = item.partition('=')
-        if not sep or node not in ALL_NODES:
+        if not sep or node not in names:
             parser.error(f'--params-file {item!r}: expected NODE=FILE with NODE one of '
-                         + ', '.join(ALL_NODES))
+                         + ', '.join(names))
         if not os.path.isfile(path):
             parser.error(f'--params-file {item!r}: no such file {path}')
         files[node] = path
     try:
-        if args.vehicle or args.route:
+        if vehicle:
             commands = vehicle_commands(args.vehicle, args.route, args.sim_time,
                                         args.real_time_factor, args.route_start,
-                                        not args.no_preview, args.payload)
+                                        not args.no_preview, args.payload,
+                                        params_files=files,
+                                        passive=args.actuation == 'none')
         else:
             commands = loop_commands(args.soil, args.plant, args.actuation, args.scenario,
                                      args.load, args.terrain, args.namespace, args.sim_time,
                                      args.real_time_factor, params_files=files,
-                                     mode=args.mode)
+                                     mode=args.mode or 'paper')
     except (FileNotFoundError, ValueError) as exc:
         print(f'bringup: error: {exc}', file=sys.stderr)
         return 2

@@ -32,7 +32,10 @@ COMMANDS = {'force': (itf.FORCE_COMMAND, conv.read_force),
 class SimulatorNode(Node):
     """Node ``simulator``: steps the plant, publishes sensors/truth/clock, obeys commands."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, clock_topic=True, **kwargs):
+        """``clock_topic`` False: with ``publish_clock`` the samples are still stamped with
+        the simulated time, but /clock is left to the host (the vehicle simulator publishes
+        the one /clock of all its wheels)."""
         super().__init__('simulator', **kwargs)
         self.params = ParameterSet(self, SCHEMA, bind=False)
         v = self.params.values
@@ -48,7 +51,8 @@ class SimulatorNode(Node):
             ('truth_stiffness', itf.TRUTH_STIFFNESS), ('truth_pressure', itf.TRUTH_PRESSURE),
             ('truth_contact', itf.TRUTH_CONTACT), ('speed', itf.SPEED_SENSOR),
             ('diagnostics', itf.DIAGNOSTICS))}
-        if self.loop.clock_mode:
+        self._clock_topic = self.loop.clock_mode and clock_topic
+        if self._clock_topic:
             self._pub['clock'] = itf.publisher(self, itf.CLOCK)
             self._clock_msg = itf.CLOCK.type()
         # Preallocated messages: only their stamps and values change.
@@ -137,7 +141,7 @@ class SimulatorNode(Node):
             if stamp_ns != last_ns:
                 last_ns, stamp = stamp_ns, conv.ns_to_stamp(stamp_ns)
             self._write[stream](stream, stamp, value)
-        if self.loop.clock_mode:
+        if self._clock_topic:
             self._clock_msg.clock = conv.ns_to_stamp(self.loop.sim_time_ns)
             self._pub['clock'].publish(self._clock_msg)
 

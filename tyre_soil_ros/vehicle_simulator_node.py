@@ -9,7 +9,9 @@ so every wheel publishes its usual topics (``sensors/*``, ``ground_truth/*``, it
 each wheel by its route position, the loads with their transfer, the speed, and the tyre
 pressures as the shared compressor allows. This node publishes the vehicle's own topics
 (``vehicle/speed``, ``vehicle/distance``, ``vehicle/compressor/reserve``,
-``vehicle/wheel_states``, at ``vehicle_rate_hz`` of simulated time) and /diagnostics.
+``vehicle/wheel_states``, at ``vehicle_rate_hz`` of simulated time) and /diagnostics, and
+with ``publish_clock`` the one ``/clock`` of the process (after every batch; the wheels'
+samples are stamped in the same simulated time but their nodes publish no /clock).
 
     vehicle_simulator --ros-args -p route_file:=my_route.yaml -p publish_clock:=true
 """
@@ -55,9 +57,10 @@ class VehicleSimulatorNode(Node):
             for i, wheel in enumerate(vehicle.wheels):
                 overrides = [Parameter(k, value=x) for k, x in
                              wheel_parameters(v, i, CONSTRUCTION_SOIL, start[wheel]).items()]
+                # Stamped in simulated time, but /clock is this node's (one publisher).
                 self.wheel_nodes[wheel] = SimulatorNode(
-                    namespace=wheel_namespace(wheel), parameter_overrides=overrides,
-                    context=self.context)
+                    clock_topic=False, namespace=wheel_namespace(wheel),
+                    parameter_overrides=overrides, context=self.context)
             self.loop = VehicleSimulatorLoop(
                 vehicle, route, {w: n.loop for w, n in self.wheel_nodes.items()},
                 v['route_start_s'], plant_soils)
@@ -79,6 +82,9 @@ class VehicleSimulatorNode(Node):
             ('reserve', itf.VEHICLE_RESERVE), ('wheels', itf.VEHICLE_WHEEL_STATES),
             ('diagnostics', itf.DIAGNOSTICS))}
         self._frame = frame
+        if v['publish_clock']:
+            self._pub['clock'] = itf.publisher(self, itf.CLOCK)
+            self._clock_msg = itf.CLOCK.type()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(v['update_period_s'], self._on_timer, clock=steady)
         self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics, clock=steady)
@@ -126,6 +132,9 @@ class VehicleSimulatorNode(Node):
         for node in self.wheel_nodes.values():
             node.advance(n)
         self.loop.advanced(n)
+        if 'clock' in self._pub:           # after every wheel's samples of the batch
+            self._clock_msg.clock = conv.ns_to_stamp(self._now_ns())
+            self._pub['clock'].publish(self._clock_msg)
         self._next_publish -= n
         if self._next_publish <= 0:
             self._next_publish = self._every

@@ -198,6 +198,28 @@ speed_profile:
     assert str(missing) in err and 'axles' in err
 
 
+def test_bringup_vehicle_options_name_what_is_wrong(tmp_path, capsys):
+    from tyre_soil_ros.bringup import vehicle_commands
+    planner = tmp_path / 'planner.yaml'
+    planner.write_text('vehicle_planner:\n  ros__parameters: {preview: false}\n')
+    for args, text in (
+            (['--vehicle', 'feda_4x4', '--actuation', 'force'], 'not force'),
+            (['--vehicle', 'feda_4x4', '--mode', 'paper'], 'no PID controller'),
+            (['--vehicle', 'feda_4x4', '--params-file', f'planner={planner}'],
+             'NODE one of vehicle_simulator, estimator, vehicle_planner')):
+        with pytest.raises(SystemExit) as exc:
+            bringup_main(args)
+        assert exc.value.code == 2 and text in capsys.readouterr().err
+    commands = vehicle_commands('feda_4x4', params_files={'vehicle_planner': str(planner)})
+    cmd = commands['vehicle_planner']
+    # The file first, then bringup's own choices (-p preview:=true overrides the file's).
+    assert cmd.index(str(planner)) < cmd.index('preview:=true')
+    assert list(vehicle_commands('feda_4x4', passive=True)) == ['vehicle_simulator',
+                                                                'estimator']
+    with pytest.raises(ValueError, match="params file of 'planner'"):
+        vehicle_commands('feda_4x4', params_files={'planner': str(planner)})
+
+
 def test_the_host_reads_the_sections_of_a_namespaced_node(tmp_path):
     path = tmp_path / 'p.yaml'
     path.write_text("""\

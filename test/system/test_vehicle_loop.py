@@ -38,9 +38,9 @@ def _stamp(msg):
 class Drive:
     """bringup --vehicle as a process and a Peer recording every wheel's topics."""
 
-    def __init__(self, domain_id, tmp_path, route, start_s, preview=True):
+    def __init__(self, domain_id, tmp_path, route, start_s, preview=True, extra=()):
         args = ['--vehicle', 'feda_4x4', '--route', route, '--route-start', str(start_s),
-                '--sim-time', '--log-dir', str(tmp_path / 'logs')]
+                '--sim-time', '--log-dir', str(tmp_path / 'logs'), *extra]
         if not preview:
             args.append('--no-preview')
         self.proc = NodeProcess('bringup', args, domain_id=domain_id,
@@ -218,3 +218,91 @@ def test_a_bad_vehicle_file_stops_the_vehicle_simulator_naming_file_and_key(doma
     out = log.read_text()
     assert code == 1, out[-2000:]
     assert 'FATAL' in out and str(bad) in out and 'position_m' in out, out[-2000:]
+
+
+def _parameters(peer, node, names, timeout_s):
+    """{name: value} of a remote node's parameters (GetParameters service)."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    client = peer.node.create_client(GetParameters, f'{node}/get_parameters')
+    assert peer.spin_until(client.service_is_ready, timeout_s), f'{node} has no service'
+    future = client.call_async(GetParameters.Request(names=list(names)))
+    assert peer.spin_until(future.done, timeout_s), f'{node}: no answer'
+    return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
+
+
+def test_bringup_vehicle_takes_every_process_params_file_and_one_process_publishes_clock(
+        domain_id, tmp_path):
+    from ros_helpers import START_TIMEOUT_S
+    files = {
+        'vehicle_simulator': 'vehicle_simulator:\n  ros__parameters:\n'
+                             '    vehicle_rate_hz: 5.0\n',
+        'estimator': 'estimator:\n  ros__parameters:\n    publish_rate_hz: 20.0\n'
+                     '/wheel_rl/estimator:\n  ros__parameters:\n    publish_rate_hz: 25.0\n',
+        'vehicle_planner': 'vehicle_planner:\n  ros__parameters:\n'
+                           '    max_deflection_ratio: 0.3\n    preview_margin_s: 7.5\n'
+                           '    preview: false\n',
+    }
+    args = ['--vehicle', 'feda_4x4', '--route', 'demo_route', '--route-start', '30',
+            '--sim-time', '--log-dir', str(tmp_path / 'logs')]
+    for node, text in files.items():
+        path = tmp_path / f'{node}.yaml'
+        path.write_text(text)
+        args += ['--params-file', f'{node}={path}']
+    proc = NodeProcess('bringup', args, domain_id=domain_id,
+                       log_path=str(tmp_path / 'bringup.log'))
+    with Peer(domain_id) as peer:
+        cmd = peer.collect(*itf.wheel_topic('/wheel_rr', itf.PRESSURE_COMMAND))
+        loads = [itf.wheel_topic(f'/wheel_{w}', itf.LOAD_SENSOR).name for w in WHEELS]
+        proc.start()
+        try:
+            # Every process up: the planner commanding, every wheel simulator publishing.
+            assert peer.spin_until(lambda: cmd and all(peer.node.count_publishers(t) == 1
+                                                       for t in loads), START_TIMEOUT_S), \
+                open(proc.log_path).read()[-2000:]
+            # Each process took its own file (the estimator's per-wheel section too) ...
+            assert _parameters(peer, '/vehicle_simulator', ['vehicle_rate_hz'],
+                               30.0) == {'vehicle_rate_hz': 5.0}
+            assert _parameters(peer, '/wheel_fl/estimator', ['publish_rate_hz'],
+                               30.0) == {'publish_rate_hz': 20.0}
+            assert _parameters(peer, '/wheel_rl/estimator', ['publish_rate_hz'],
+                               30.0) == {'publish_rate_hz': 25.0}
+            # ... and bringup's own choices override it (preview on: no --no-preview).
+            assert _parameters(peer, '/vehicle_planner', [
+                'max_deflection_ratio', 'preview_margin_s', 'preview'], 30.0) == {
+                'max_deflection_ratio': 0.3, 'preview_margin_s': 7.5, 'preview': True}
+            # One /clock: the vehicle simulator's, none of its four wheels' (their other
+            # publishers are discovered above, from the same participant).
+            assert peer.spin_until(lambda: peer.node.count_publishers('/clock'), 30.0)
+            clocks = peer.node.get_publishers_info_by_topic('/clock')
+            assert [(i.node_namespace, i.node_name) for i in clocks] == [
+                ('/', 'vehicle_simulator')], clocks
+        finally:
+            proc.stop()
+
+
+def test_bringup_vehicle_passive_holds_every_tyre_at_its_starting_pressure(
+        domain_id, tmp_path):
+    """--actuation none: no planner, no command on any wheel; the tyres stay at the rated
+    pressure of their static load (core.vehicle_sim.passive_pressures) while the vehicle
+    brakes onto the loose sand (route time 30-44 s)."""
+    from tyre_soil_ros.core.vehicle_sim import passive_pressures
+    drive = Drive(domain_id, tmp_path, 'demo_route', 30.0, extra=['--actuation', 'none'])
+    commands = [drive.data[f'{w}_command'] for w in WHEELS]
+    try:
+        drive.run_until(44.0, timeout_s=240)
+        names = {n for n, _ in drive.peer.node.get_node_names_and_namespaces()}
+        publishers = [drive.peer.node.count_publishers(f'/wheel_{w}/command/tyre_pressure')
+                      for w in WHEELS]
+    finally:
+        drive.close()
+    assert 'vehicle_planner' not in names and 'vehicle_simulator' in names
+    assert publishers == [0] * 4 and not any(commands)
+    expected = passive_pressures(load_vehicle())
+    states = drive.data['wheel_states']
+    assert len(states) > 50                           # 10 Hz over 14 s of simulated time
+    for msg in states:
+        for w, pa in zip(msg.name, msg.position):
+            assert pa / 1e3 == pytest.approx(expected[w], abs=1e-9), (w, pa)
+    # The soil did change under the front axle (400 m at 42.2 s).
+    assert drive.data['distance'][-1].vector.x > 400.0
