@@ -13,7 +13,6 @@ vehicle_simulator:
     payload_n: -1.0                         # N; read-only
     route_start_s: 0.0                      # s; read-only
     plant: 'pressure'                       # paper | pressure; read-only
-    plant_soil_substitutes: ['heavy_clay_wes_25:lean_clay_wes_22']  # read-only
     internal_step_s: 0.001                  # s; read-only
     update_period_s: 0.02                   # s; read-only
     real_time_factor: 1.0

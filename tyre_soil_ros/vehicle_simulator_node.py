@@ -28,15 +28,14 @@ from .core.profiles import LOOP_SOIL
 from .core.vehicle_sim import passive_pressures
 from .loop.vehicle_simulator import VehicleSimulatorLoop, WallLock
 from .ros_params import ParameterSet
-from .core.profiles import load_library
-from .schemas.vehicle_simulator import (load_vehicle_and_route, SCHEMA, substitutes,
-                                        wheel_parameters)
+from .schemas.vehicle_simulator import load_vehicle_and_route, SCHEMA, wheel_parameters
 from .simulator_node import SimulatorNode
 from .vehicle_host import wheel_namespace
 
-#: The soil a wheel's plant is built on before the route's soil is set: the pressure plant
-#: cannot be built on a soil as stiff as a road (heavy_clay_wes_25: Ks > 1e14 N/m at the
-#: 1 mm patch of an unloaded tyre), only switched to it once loaded (doc/vehicle_nodes.md).
+#: The soil a wheel's plant is built on before the route's soil is set (once the wheel
+#: carries its load): a firm soil's stiffness at the 1 mm patch of an unloaded tyre can
+#: exceed the plant's 1e14 N/m bound (heavy_clay_wes_25: 4.7e17 N/m) where the loaded
+#: patch's does not (doc/vehicle_simulator.md).
 CONSTRUCTION_SOIL = LOOP_SOIL
 
 
@@ -48,7 +47,6 @@ class VehicleSimulatorNode(Node):
         self.params = ParameterSet(self, SCHEMA)
         v = self.params.values
         vehicle, route = load_vehicle_and_route(v)
-        plant_soils = substitutes(v, load_library())
         # Every tyre starts at the rated pressure of its static load: the offline drive's
         # passive pressures (core/vehicle_sim.py), so the runs start alike.
         start = passive_pressures(vehicle)
@@ -63,7 +61,7 @@ class VehicleSimulatorNode(Node):
                     parameter_overrides=overrides, context=self.context)
             self.loop = VehicleSimulatorLoop(
                 vehicle, route, {w: n.loop for w, n in self.wheel_nodes.items()},
-                v['route_start_s'], plant_soils)
+                v['route_start_s'])
             self.loop.settle()
             for wheel, soil in self.loop.soils_now().items():
                 self._set_soil(wheel, soil)

@@ -39,11 +39,11 @@ def constant_route(speed_mps=10.0):
 
 def test_the_demo_route():
     r = load_route(ROUTE)
-    assert r.soils == ('heavy_clay_wes_25', 'paper_loose_sand', 'paper_dense_sand',
-                       'heavy_clay_wes_25')
+    assert r.soils == ('lean_clay_wes_22', 'paper_loose_sand', 'paper_dense_sand',
+                       'lean_clay_wes_22')
     assert r.length_m == 2500.0
     assert r.boundaries() == [(400.0, 'paper_loose_sand'), (900.0, 'paper_dense_sand'),
-                              (1500.0, 'heavy_clay_wes_25')]
+                              (1500.0, 'lean_clay_wes_22')]
     assert route_file().endswith('demo_route.yaml')
     # From rest to 50 km/h over 100 m at constant acceleration: t = 2 s / v.
     v = 50.0 / 3.6
@@ -123,10 +123,10 @@ def test_wheel_schedules_play_as_terrain_sequences():
     assert set(schedules) == set(v.wheels)
     for w, s in schedules.items():
         assert s.namespace == f'/wheel_{w}'
-        assert s.initial_soil == 'heavy_clay_wes_25'
+        assert s.initial_soil == 'lean_clay_wes_22'
         seq = TerrainSequence(list(s.terrain_sequence), known=LIBRARY)
         assert [p for _, p in seq.entries] == ['paper_loose_sand', 'paper_dense_sand',
-                                               'heavy_clay_wes_25']
+                                               'lean_clay_wes_22']
         for (t, soil), (t_seq, _) in zip(s.changes, seq.entries):
             assert t_seq == pytest.approx(t, abs=5e-4)
         # The loads follow the route's acceleration (load transfer) at every sample.

@@ -67,7 +67,7 @@ def test_the_vehicle_simulator_hosts_every_wheel_in_its_namespace(domain_id):
             assert names == ['/vehicle_simulator'] + [f'/wheel_{w}/simulator'
                                                       for w in WHEELS]
             wheel = node.wheel_nodes['rl']
-            # On the road (heavy_clay_wes_25), which the plant runs as its substitute.
+            # On the road (the route's lean_clay_wes_22, the plant's own soil).
             assert wheel.get_parameter('soil_profile').value == 'lean_clay_wes_22'
             assert wheel.get_parameter('paused').value is True
 

@@ -109,7 +109,7 @@ class VehicleSimulatorLoop:
     soil under them.
     """
 
-    def __init__(self, vehicle, route, wheels, start_s=0.0, substitutes=None):
+    def __init__(self, vehicle, route, wheels, start_s=0.0):
         missing = [w for w in vehicle.wheels if w not in wheels]
         if missing:
             raise ValueError(f'vehicle {vehicle.name!r}: no simulator for wheel '
@@ -121,7 +121,6 @@ class VehicleSimulatorLoop:
         if any(abs(w.dt - self.dt) > 1e-15 for w in self.wheels.values()):
             raise ValueError('every wheel\'s simulator needs the same internal_step_s')
         self.start_s = float(start_s)
-        self.substitutes = dict(substitutes or {})
         self.offsets = {w: vehicle.offset_m(w) for w in self.wheels}
         self.compressor = Compressor(vehicle.compressor, vehicle.tyre_volumes())
         self.ctis = {w: loop.plant.config.ctis for w, loop in self.wheels.items()}
@@ -151,14 +150,8 @@ class VehicleSimulatorLoop:
         return self._soils(self.route_time_s)
 
     def _soils(self, t):
-        """wheel -> the soil its plant runs on at route time t (the route's, or its
-        substitute)."""
-        sub = self.substitutes
-        out = {}
-        for w in self.wheels:
-            soil = self.route.soil_under(self.offsets[w], t)
-            out[w] = sub.get(soil, soil)
-        return out
+        """wheel -> the soil under it at route time t."""
+        return {w: self.route.soil_under(self.offsets[w], t) for w in self.wheels}
 
     def settle(self):
         """Put every wheel at the static state of its load on its soil, at its pressure

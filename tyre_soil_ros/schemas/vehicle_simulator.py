@@ -13,12 +13,6 @@ from ..core.profiles import load_library
 from .common import EXECUTOR_PARAM
 from .param import Param
 
-#: Route soils the dynamic plant cannot carry, and the soil it runs on instead (doc/
-#: vehicle_simulator.md): the demo route's road, heavy_clay_wes_25 (n = 0.13), gives a soil
-#: stiffness above the 1e14 N/m the model accepts at small tyre deflections; lean_clay_wes_22
-#: (n = 0.2, sinkage below 0.1 mm under the FEDA tyre) stays below it down to 1 mm.
-DEFAULT_SUBSTITUTES = ['heavy_clay_wes_25:lean_clay_wes_22']
-
 #: The wheel simulator's rate parameters the vehicle sets on every wheel, with its values.
 WHEEL_RATES = ('wheel_rate_hz', 'deflection_rate_hz', 'load_rate_hz', 'pressure_rate_hz',
                'truth_rate_hz', 'speed_rate_hz')
@@ -35,9 +29,6 @@ SCHEMA = [
           'part-way along the route, at the speed and soils of that time)', 's', 0.0, 1e5,
           read_only=True),
     Param('plant', 'pressure', 'Plant model of every wheel', choices=PLANTS, read_only=True),
-    Param('plant_soil_substitutes', DEFAULT_SUBSTITUTES, 'Route soils the wheels\' plants run '
-          'on another soil instead, "ROUTE_SOIL:PLANT_SOIL" (the plant cannot carry soils as '
-          'stiff as a road)', read_only=True),
     Param('internal_step_s', 0.001, 'Fixed internal integration step of every wheel\'s '
           'plant', 's', 1e-5, 0.01, read_only=True),
     Param('update_period_s', 0.02, 'Period of the wall-clock timer that advances the '
@@ -68,22 +59,6 @@ SCHEMA = [
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
           60.0, read_only=True),
 ]
-
-
-def substitutes(values, library):
-    """{route soil: plant soil} of ``plant_soil_substitutes``; ParameterError naming a bad
-    entry or an unknown soil."""
-    out = {}
-    for item in values['plant_soil_substitutes'] or ():
-        route_soil, sep, plant_soil = item.partition(':')
-        if not sep or not route_soil or not plant_soil:
-            raise ParameterError(f'plant_soil_substitutes: {item!r} is not '
-                                 '"ROUTE_SOIL:PLANT_SOIL"')
-        for name in (route_soil, plant_soil):
-            if name not in library:
-                raise ParameterError(f'plant_soil_substitutes: {item!r}: unknown soil {name!r}')
-        out[route_soil] = plant_soil
-    return out
 
 
 def load_vehicle_and_route(values):

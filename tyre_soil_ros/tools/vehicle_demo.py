@@ -14,13 +14,17 @@ Two parts, written to ``OUT/vehicle/``:
    From the bag: per-axle pressure, sinkage (ground truth), motion resistance (the mobility
    model at each wheel's true pressure, load and soil) and the compressor's reserve
    against the first axle's distance (``vehicle.png``), and the energy per km of that
-   stretch against the passive drive's over the same stretch.
+   stretch, adaptive against passive over DDS (the same stretch with ``bringup --vehicle
+   --actuation none``: no planner, the tyres at their passive pressures; dashed in the
+   plot) and against the offline drives over the same stretch.
 
 3. With ``--preview-gain``: the crawl (``CRAWL_ROUTE``, 2 km/h from dense onto loose sand)
    over DDS with and without preview: the rear axle's mean resistance and sinkage over its
    first 10 m on the loose sand (the preview gain with the real estimators).
 
-Figures are printed and written to ``vehicle_summary.json``.
+Figures are printed and written to ``vehicle_summary.json``. ``--road`` drives only the
+road (route time 0-30 s, firm ground) over DDS and prints what the estimators and the
+planner do there.
 """
 
 import argparse
@@ -52,9 +56,9 @@ def _topics():
 
 
 def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print,
-            route='demo_route', preview=True, bag='vehicle_bag'):
+            route='demo_route', preview=True, bag='vehicle_bag', passive=False):
     """``bringup --vehicle`` over [start_s, end_s] of route time, recorded (to ``bag`` in
-    ``out_dir``, if given); the recorder."""
+    ``out_dir``, if given); the recorder. ``passive``: no planner (``--actuation none``)."""
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
@@ -63,7 +67,7 @@ def run_ros(out_dir, domain_id, start_s=START_S, end_s=END_S, progress=print,
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     commands = vehicle_commands('feda_4x4', route, sim_time=True, route_start_s=start_s,
-                                preview=preview)
+                                preview=preview, passive=passive)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     recorder = Recorder(_topics(), name='vehicle_recorder', context=context,
@@ -105,10 +109,7 @@ def _t(msg):
 def analyse(recorder, vehicle, route, library, start_s):
     """Per-axle series against the first axle's distance, and the stretch's energy."""
     from ..core.mobility import MobilityModel
-    from ..schemas.vehicle_simulator import DEFAULT_SUBSTITUTES, substitutes
     model = MobilityModel()
-    # The soil each wheel's plant ran on (the route's, or its substitute).
-    plant_soil = substitutes({'plant_soil_substitutes': DEFAULT_SUBSTITUTES}, library)
     dist = [m for _, m in recorder.decoded('vehicle/distance')]
     states = [m for _, m in recorder.decoded('vehicle/wheel_states')]
     reserve = [m for _, m in recorder.decoded('vehicle/compressor/reserve')]
@@ -134,7 +135,7 @@ def analyse(recorder, vehicle, route, library, start_s):
             truth = [m for _, m in recorder.decoded(f'/wheel_{w}/ground_truth/sinkage')]
             z = np.interp(t_d, [_t(m) for m in truth], [m.vector.x for m in truth])
             soils = [route.soil_at(x - axle.position_m) for x in d]
-            r = np.array([float(model.curve(library[plant_soil.get(s, s)], f,
+            r = np.array([float(model.curve(library[s], f,
                                             pk)['total_resistance_N'][0])
                           for s, f, pk in zip(soils, load, p)])
             pressure += p / len(axle.wheels)
@@ -207,6 +208,32 @@ def preview_gain_dds(out_dir, domain_id, progress=print):
     return out
 
 
+#: The road stretch of ``--road``: the demo route's first 30 s (standing start to 50 km/h,
+#: 0-320 m of lean_clay_wes_22).
+ROAD_S = (0.0, 30.0)
+
+
+def road_stats(recorder, wheels=('fl', 'rl')):
+    """Per wheel on the road: true and estimated sinkage (mm), the Bekker k messages and how
+    many were valid, the last k, and the commanded pressures (kPa)."""
+    out = {}
+    for w in wheels:
+        ns = f'/wheel_{w}'
+        truth = np.array([m.vector.x for _, m in recorder.decoded(f'{ns}/ground_truth/sinkage')])
+        est = np.array([m.vector.x for _, m in recorder.decoded(f'{ns}/estimate/sinkage')])
+        k = [m for _, m in recorder.decoded(f'{ns}/estimate/bekker_k')]
+        cmd = np.array([m.fluid_pressure / 1e3
+                        for _, m in recorder.decoded(f'{ns}/command/tyre_pressure')])
+        out[w] = {'truth_sinkage_mm_max': 1e3 * float(truth.max()),
+                  'estimate_sinkage_mm_median': 1e3 * float(np.median(est)),
+                  'estimate_sinkage_mm_p95_abs': 1e3 * float(np.percentile(abs(est), 95)),
+                  'bekker_k_messages': len(k), 'bekker_k_valid': sum(m.vector.z > 0 for m in k),
+                  'bekker_k_last': k[-1].vector.x if k else None,
+                  'command_kpa_first_min_max_last': [float(cmd[0]), float(cmd.min()),
+                                                     float(cmd.max()), float(cmd[-1])]}
+    return out
+
+
 def offline_stretch(runs, route_times, distance_m, mode='passive'):
     """An offline drive's energy per km over the same stretch (route times)."""
     r = runs[mode]
@@ -218,8 +245,9 @@ def offline_stretch(runs, route_times, distance_m, mode='passive'):
     return energy / 1e3 / km
 
 
-def plot(series, path):
-    """Per-axle pressure, sinkage, resistance and the reserve against distance."""
+def plot(series, path, passive=None):
+    """Per-axle pressure, sinkage, resistance and the reserve against distance (and the
+    passive run's, dashed)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -229,6 +257,9 @@ def plot(series, path):
         axes[0].plot(d, axle['pressure_kpa'], label=name)
         axes[1].plot(d, axle['sinkage_mm'], label=name)
         axes[2].plot(d, axle['resistance_n'], label=name)
+    for name, axle in (passive or {}).get('axles', {}).items():
+        for ax, key in zip(axes, ('pressure_kpa', 'sinkage_mm', 'resistance_n')):
+            ax.plot(passive['distance_m'], axle[key], '--', label=f'{name} passive')
     axes[3].plot(d, series['reserve_kpa'], color='k')
     for ax, label in zip(axes, ('pressure (kPa)', 'sinkage (mm)', 'resistance (N, axle)',
                                 'air reserve (kPa)')):
@@ -267,13 +298,20 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
              'simulated time) ...')
     recorder = run_ros(out, domain, start_s, end_s, progress)
     series = analyse(recorder, vehicle, route, library, start_s)
+    progress('vehicle: the same stretch over DDS, passive (bringup --vehicle --actuation '
+             'none) ...')
+    passive = analyse(run_ros(out, domain, start_s, end_s, progress, bag=None, passive=True),
+                      vehicle, route, library, start_s)
     offline = {mode: offline_stretch(runs, series['route_time_s'], series['distance_m'], mode)
                for mode in runs}
-    plot(series, os.path.join(out, 'vehicle.png'))
+    plot(series, os.path.join(out, 'vehicle.png'), passive)
+    adaptive_e, passive_e = series['energy_kj_per_km'], passive['energy_kj_per_km']
     summary = {'offline': figures,
                'dds': {'route_time_s': [start_s, end_s],
                        'distance_m': [series['distance_m'][0], series['distance_m'][-1]],
-                       'energy_kj_per_km_adaptive': series['energy_kj_per_km'],
+                       'energy_kj_per_km_adaptive': adaptive_e,
+                       'energy_kj_per_km_passive': passive_e,
+                       'saving_fraction': 1.0 - adaptive_e / passive_e,
                        'energy_kj_per_km_offline_same_stretch': offline,
                        'bag': os.path.join(out, 'vehicle_bag'),
                        'plot': os.path.join(out, 'vehicle.png')}}
@@ -282,7 +320,8 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
     with open(os.path.join(out, 'vehicle_summary.json'), 'w', encoding='utf-8') as stream:
         json.dump(summary, stream, indent=1)
     progress(f'  over DDS, {series["distance_m"][0]:.0f}-{series["distance_m"][-1]:.0f} m: '
-             f'{series["energy_kj_per_km"]:.0f} kJ/km adaptive with preview; offline over the '
+             f'{adaptive_e:.0f} kJ/km adaptive with preview, {passive_e:.0f} passive '
+             f'({100 * (1 - adaptive_e / passive_e):.1f} % saved); offline over the '
              'same stretch: ' + ', '.join(f'{m} {e:.0f}' for m, e in offline.items())
              + f' kJ/km; plot {out}/vehicle.png, bag {out}/vehicle_bag')
     return summary
@@ -295,7 +334,14 @@ def main(argv=None):
     parser.add_argument('--end', type=float, default=END_S, metavar='S')
     parser.add_argument('--preview-gain', action='store_true',
                         help='also drive the crawl over DDS with and without preview')
+    parser.add_argument('--road', action='store_true',
+                        help='only the road stretch over DDS (route time 0-30 s): estimates '
+                        'and commands on the firm road, printed as JSON')
     args = parser.parse_args(argv)
+    if args.road:
+        domain = int(os.environ.get('ROS_DOMAIN_ID', 0))
+        print(json.dumps(road_stats(run_ros(args.out, domain, *ROAD_S, bag=None)), indent=1))
+        return 0
     run_vehicle_demo(args.out, start_s=args.start, end_s=args.end,
                      preview_gain=args.preview_gain)
     return 0
