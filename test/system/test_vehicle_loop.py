@@ -17,6 +17,7 @@ import os
 
 import pytest
 from ros_helpers import NodeProcess, Peer
+from test_integration_loop import two_machines  # noqa: F401 - the fixture (network namespaces)
 
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.core.mobility import admissible_interval, MobilityModel
@@ -306,3 +307,66 @@ def test_bringup_vehicle_passive_holds_every_tyre_at_its_starting_pressure(
             assert pa / 1e3 == pytest.approx(expected[w], abs=1e-9), (w, pa)
     # The soil did change under the front axle (400 m at 42.2 s).
     assert drive.data['distance'][-1].vector.x > 400.0
+
+
+#: The probe of the two-machine test: counts messages on wheel topics (namespaced names of
+#: documented topics) until each has ``need`` or ``timeout`` s pass; prints 'TOPIC COUNT'.
+VEHICLE_PROBE = """\
+import sys, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from tyre_soil_ros import interfaces as itf
+timeout, need = float(sys.argv[1]), int(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('vehicle_probe')
+counts = {}
+for arg in sys.argv[3:]:
+    ns, topic = arg.split(':')
+    spec = itf.wheel_topic(ns, getattr(itf, topic))
+    counts[spec.name] = 0
+    node.create_subscription(spec.type, spec.name,
+                             lambda _m, n=spec.name: counts.__setitem__(n, counts[n] + 1),
+                             spec.qos)
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+deadline = time.monotonic() + timeout
+while time.monotonic() < deadline and min(counts.values()) < need:
+    executor.spin_once(timeout_sec=0.05)
+for name, n in counts.items():
+    print(name, n)
+"""
+
+
+def test_the_vehicle_on_two_machines_over_veth(domain_id, two_machines,  # noqa: F811
+                                               tmp_path):
+    """The vehicle simulator on machine A; the wheels' estimators and the vehicle planner
+    on machine B (two network namespaces, a veth pair, UDP discovery across it). A probe on
+    A sees, for every wheel, B's estimate (from A's sensors) and B's pressure command (from
+    A's pressures and B's estimates): 20 commands are 2 s of the planner's 10 Hz."""
+    import subprocess
+    import sys
+    from ros_helpers import ros_env, START_TIMEOUT_S
+    from tyre_soil_ros.bringup import Loop, vehicle_commands
+    a, b = two_machines
+    env = ros_env(domain_id, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+    commands = vehicle_commands('feda_4x4', 'demo_route', route_start_s=30.0)
+    procs = {name: ['ip', 'netns', 'exec', a if name == 'vehicle_simulator' else b, *cmd]
+             for name, cmd in commands.items()}
+    probe = tmp_path / 'vehicle_probe.py'
+    probe.write_text(VEHICLE_PROBE)
+    topics = [f'/wheel_{w}:{t}' for w in WHEELS
+              for t in ('PRESSURE_COMMAND', 'ESTIMATE_SINKAGE')]
+    loop = Loop(procs, env=env, log_dir=str(tmp_path / 'netns')).start()
+    try:
+        out = subprocess.run(['ip', 'netns', 'exec', a, sys.executable, str(probe),
+                              str(START_TIMEOUT_S), '20', *topics],
+                             env=env, capture_output=True, text=True,
+                             timeout=START_TIMEOUT_S + 60)
+        failed = loop.failed()
+    finally:
+        loop.stop()
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert not failed, f'{failed} exited; logs in {tmp_path / "netns"}'
+    counts = dict(line.split() for line in out.stdout.split('\n') if line.strip())
+    assert len(counts) == 8, out.stdout
+    assert all(int(n) >= 20 for n in counts.values()), out.stdout

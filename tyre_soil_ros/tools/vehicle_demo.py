@@ -122,7 +122,7 @@ def analyse(recorder, vehicle, route, library, start_s):
         'axles': {}}
     names = list(states[0].name)
     t_s = np.array([_t(m) for m in states])
-    energy = 0.0
+    work = np.zeros_like(d)                   # J, every axle's R v dt, cumulative below
     dt = np.diff(t_d, prepend=t_d[0])
     for axle in vehicle.axles:
         pressure = np.zeros_like(d)
@@ -141,14 +141,22 @@ def analyse(recorder, vehicle, route, library, start_s):
             pressure += p / len(axle.wheels)
             sinkage += z / len(axle.wheels)
             resistance += r
-        energy += float(np.sum(resistance * speed * dt))
+        work += resistance * speed * dt
         out['axles'][axle.name] = {'pressure_kpa': pressure.tolist(),
                                    'sinkage_mm': (1e3 * sinkage).tolist(),
                                    'resistance_n': resistance.tolist()}
-    km = (d[-1] - d[0]) / 1000.0
-    out['energy_kj_per_km'] = energy / 1e3 / km if km > 0 else float('nan')
+    out['work_j'] = np.cumsum(work).tolist()
+    out['energy_kj_per_km'] = energy_kj_per_km(out, d[0], d[-1])
     out['route_time_s'] = [start_s + float(t) for t in t_d]
     return out
+
+
+def energy_kj_per_km(series, from_m, to_m):
+    """The energy per km of an analysed run between two first-axle distances."""
+    d, work = np.asarray(series['distance_m']), np.asarray(series['work_j'])
+    if to_m <= from_m:
+        return float('nan')
+    return float(np.interp(to_m, d, work) - np.interp(from_m, d, work)) / (to_m - from_m)
 
 
 #: The crawl of the preview measurement over DDS: dense sand, loose sand from 20 m, 2 km/h
@@ -305,12 +313,18 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
     offline = {mode: offline_stretch(runs, series['route_time_s'], series['distance_m'], mode)
                for mode in runs}
     plot(series, os.path.join(out, 'vehicle.png'), passive)
-    adaptive_e, passive_e = series['energy_kj_per_km'], passive['energy_kj_per_km']
+    # Both over the distances both recorded (the recorder's first message comes after its
+    # discovery, at a slightly different distance in each run).
+    span = (max(series['distance_m'][0], passive['distance_m'][0]),
+            min(series['distance_m'][-1], passive['distance_m'][-1]))
+    adaptive_e, passive_e = (energy_kj_per_km(run, *span) for run in (series, passive))
     summary = {'offline': figures,
                'dds': {'route_time_s': [start_s, end_s],
                        'distance_m': [series['distance_m'][0], series['distance_m'][-1]],
-                       'energy_kj_per_km_adaptive': adaptive_e,
-                       'energy_kj_per_km_passive': passive_e,
+                       'energy_kj_per_km_adaptive': series['energy_kj_per_km'],
+                       'dds_passive_vs_adaptive': {'distance_m': list(span),
+                                                   'energy_kj_per_km_adaptive': adaptive_e,
+                                                   'energy_kj_per_km_passive': passive_e},
                        'saving_fraction': 1.0 - adaptive_e / passive_e,
                        'energy_kj_per_km_offline_same_stretch': offline,
                        'bag': os.path.join(out, 'vehicle_bag'),
@@ -320,8 +334,9 @@ def run_vehicle_demo(out_dir, domain_id=None, start_s=START_S, end_s=END_S, prog
     with open(os.path.join(out, 'vehicle_summary.json'), 'w', encoding='utf-8') as stream:
         json.dump(summary, stream, indent=1)
     progress(f'  over DDS, {series["distance_m"][0]:.0f}-{series["distance_m"][-1]:.0f} m: '
-             f'{adaptive_e:.0f} kJ/km adaptive with preview, {passive_e:.0f} passive '
-             f'({100 * (1 - adaptive_e / passive_e):.1f} % saved); offline over the '
+             f'{series["energy_kj_per_km"]:.0f} kJ/km adaptive with preview; '
+             f'{span[0]:.0f}-{span[1]:.0f} m: {adaptive_e:.0f} adaptive, {passive_e:.0f} '
+             f'passive ({100 * (1 - adaptive_e / passive_e):.1f} % saved); offline over the '
              'same stretch: ' + ', '.join(f'{m} {e:.0f}' for m, e in offline.items())
              + f' kJ/km; plot {out}/vehicle.png, bag {out}/vehicle_bag')
     return summary
