@@ -133,7 +133,10 @@ def test_the_vehicle_planner_refuses_a_loosening_over_the_service_while_moving(d
                                            itf.VEHICLE_SPEED.qos)
         client = peer.node.create_client(SetParameters, '/vehicle_planner/set_parameters')
         try:
-            node = VehiclePlannerNode(context=ctx.context)
+            # A speed stays fresh for 10 s: a test process stalled by a busy machine must not
+            # turn "moving" into "speed stale" (the rule itself: test_vehicle_loops.py).
+            node = VehiclePlannerNode(context=ctx.context, parameter_overrides=[
+                Parameter('speed_timeout_s', value=10.0)])
             ctx.add(node.nodes)
             loop = node.loop
 
@@ -148,10 +151,7 @@ def test_the_vehicle_planner_refuses_a_loosening_over_the_service_while_moving(d
                 assert ctx.spin(peer, client.service_is_ready, 30.0)
                 future = client.call_async(SetParameters.Request(parameters=[
                     Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
-                # The speed keeps arriving while the request is answered (it must stay fresh).
-                assert ctx.spin(peer, lambda: (speed.publish(conv.make_speed(
-                    conv.ns_to_stamp(node.now_ns()), 'base_link', loop.speed_mps)) or True)
-                    and future.done(), 30.0)
+                assert ctx.spin(peer, future.done, 30.0)
                 return future.result().results[0]
 
             def status():
