@@ -13,6 +13,7 @@ run at half real time on a loaded machine):
   is ever commanded below its p_min(v) at the vehicle's speed and its load.
 """
 
+import bisect
 import os
 
 import pytest
@@ -146,15 +147,22 @@ def test_demo_route_speed_up_never_commands_below_the_speed_limit(domain_id, tmp
     states = data['wheel_states']
     assert speeds and states
     checked = 0
+    times = [drive.route_time(m) for m in states]
     for w in WHEELS:
+        i_w = list(states[0].name).index(w)
         for cmd in data[f'{w}_command']:
             t = drive.route_time(cmd)
-            # The speed and the load at the command's time (the latest published before it).
+            # The speed at the command's time (the latest published before it; the planner
+            # adds its 5 km/h margin for a speed that rises meanwhile).
             v = max((s for s in speeds if s[0] <= t), default=None)
-            st = [m for m in states if drive.route_time(m) <= t]
-            if v is None or not st:
+            i = bisect.bisect_right(times, t)
+            if v is None or i == 0:
                 continue
-            load = st[-1].effort[list(st[-1].name).index(w)]
+            # The load: the route's acceleration is constant between its speed points, so
+            # the load is constant but for steps there. vehicle/wheel_states comes at 10 Hz,
+            # the planner's sensors/load at 50 Hz: where a step falls between the states
+            # around t, the load at t is one of theirs (the lower one is the bound).
+            load = min(m.effort[i_w] for m in states[i - 1:i + 1])
             lower = admissible_interval(model, load, v[1] * 3.6)[0]
             # The planner knows the load only as measured (sensors/load, sigma 50 N): p_min
             # goes as F^(1/0.657) (doc/planner.md), so 3 sigma of load is this much p_min.
