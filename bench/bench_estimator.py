@@ -49,7 +49,8 @@ from tyre_soil_ros.core.soil import identify  # noqa: E402
 #: Simulator defaults (config/simulator.yaml, core/noise.py).
 PLANT_DT_S = 1e-3
 SENSOR_RATE_HZ = 200.0
-NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0, 'pressure_kpa': 1.0}
+NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0, 'pressure_kpa': 1.0,
+         'actuator_force_n': 50.0}
 LOAD_N = 16_929.0
 LOAD_START_S = 0.5
 NOMINAL_PROFILE = 'paper_loose_sand'
@@ -63,6 +64,10 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
     then gets the measured pressure, low-passed as the node does (0.5 s, 1 kPa noise).
     """
     rng = np.random.default_rng(seed)
+    # The measured actuator force (nil: no actuation) that the node's default force_input
+    # (measured) predicts with: its own stream, so the other sensors' noise is that of the
+    # same seed without it.
+    force_rng = np.random.default_rng([seed, 1])
     plant = Plant(PlantConfig(soil=library[soils[0]], kind=kind))
     pressure_f = applied = None
     est = SoilStiffnessEKF(config or EstimatorConfig(soil=library[nominal]))
@@ -75,7 +80,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
     lo, hi = chi2_bounds(len(comps), 0.95)
     t_s, err, raw, k_rel, inside, nees_v, step_us = [], [], [], [], [], [], []
     initialised = False
-    last_load = 0.0
+    last_load = last_force = 0.0
     for i in range(n_steps):
         t = i * PLANT_DT_S
         if change_time_s is not None and t >= change_time_s - 1e-12 \
@@ -107,11 +112,12 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
             est.reset(wheel, defl, load_meas)
             initialised = True
         else:
-            est.predict(dt_f, last_load, 0.0)
+            est.predict(dt_f, last_load, last_force)
             est.update('wheel', wheel)
             est.update('deflection', defl)
         step_us.append((time.perf_counter() - start) * 1e6)
         last_load = load_meas
+        last_force = force_rng.normal(0.0, NOISE['actuator_force_n'])
         k_true = plant.soil_stiffness()
         e = est.estimate()
         t_s.append(t_next)

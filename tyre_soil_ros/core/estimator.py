@@ -42,7 +42,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
 
 from .errors import ParameterError
-from .estimator_config import EstimatorConfig, Gating, Noise
+from .estimator_config import EstimatorConfig, Gating, IDENTIFIABLE_SINKAGE_M, Noise
 from .estimator_health import (chi2_bounds, clamp_parameters, Consistency, nees,
                                state_problem)
 from .estimator_model import (AugmentedModel, DT_QUANTUM_S, H, NX, POSITION_LIMIT_M,
@@ -385,7 +385,8 @@ class SoilStiffnessEKF:
             acc = self.model.acceleration(xm, u, x[6], x[7], contact)
             q = q + _motion_noise(acc * dt, rel, dt)
         p_tt = self._ekf.P[6, 6]
-        if p_tt > SECOND_ORDER_VARIANCE:
+        floor = self._unidentified_variance(load_n, x[6])
+        if p_tt > SECOND_ORDER_VARIANCE and not floor:
             # Second-order EKF term (Athans, Wishner & Bertolini 1968; Bar-Shalom et al. 2001
             # sec. 10.3) of the scalar parameter ln K: the transition's curvature in it,
             # f_tt = d2(Ad x + Bd u)/dtheta2, adds the variance of f_tt dtheta^2 / 2,
@@ -397,11 +398,37 @@ class SoilStiffnessEKF:
             f_tt = d2a @ xm + d2b @ u
             q = q.copy()
             q[:6, :6] += 0.5 * np.outer(f_tt, f_tt) * p_tt * p_tt
+        if floor > p_tt:
+            q = q.copy()
+            q[6, 6] += floor - p_tt
+            self._count('stiffness_unidentified')
         self._ekf.Q = q
         self._ekf.predict(u)
         self._steps += 1
         self._time_s += dt
         self._check_health()
+
+    def _unidentified_variance(self, load_n, theta):
+        """The least variance of ln K while the sinkage it predicts, F / K, is below
+        IDENTIFIABLE_SINKAGE_M (0 otherwise, and unloaded): (sigma_raw / (F / K))^2, capped at
+        ``unidentified_log_stiffness_sigma`` squared. sigma_raw is one sample's noise of the
+        raw sinkage Zw - delta. Where the sinkage is under the sensor noise every stiffer soil
+        explains the measurements as well (the likelihood of ln K is flat above a bound), but
+        the EKF keeps the information it gathered while ln K, and with it dZs/dln K = -Zs,
+        was lower: on Wong's heavy clay ln K stopped 12 below the truth with sigma 0.02 and
+        the sinkage 0.4 mm off at 3.6 of its sigma (doc/estimator.md "Honest
+        uncertainties"). The floor lets the measurements push ln K up to where the
+        predicted sinkage is within the noise of nil, and keeps its sigma a bound's, not a
+        measurement's."""
+        cap = self._config.unidentified_log_stiffness_sigma
+        if cap <= 0.0 or self._unloaded:
+            return 0.0
+        sinkage = abs(load_n) * math.exp(-theta)
+        if sinkage >= IDENTIFIABLE_SINKAGE_M:
+            return 0.0
+        noise = self._config.noise
+        raw = math.hypot(noise.wheel_position_m, noise.deflection_m)
+        return cap * cap if raw >= cap * sinkage else (raw / sinkage) ** 2
 
     def _process_noise(self, dt, contact=True):
         """Q over dt, cached per (dt, q_scale) and the model's reference discretisation:

@@ -164,6 +164,7 @@ class EstimatorConfig:
     pressure_input_lag_s: float = 0.5
     dynamics_rel_sigma: float = 0.32
     pressure_stiffness_spread: float = LAW_SPREAD
+    unidentified_log_stiffness_sigma: float = 0.25
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)
@@ -192,6 +193,8 @@ class EstimatorConfig:
         check('EstimatorConfig', 'dynamics_rel_sigma', self.dynamics_rel_sigma, 0.0, 10.0)
         check('EstimatorConfig', 'pressure_stiffness_spread', self.pressure_stiffness_spread,
               0.0, 100.0)
+        check('EstimatorConfig', 'unidentified_log_stiffness_sigma',
+              self.unidentified_log_stiffness_sigma, 0.0, 10.0)
         if self.stiffness_min_n_per_m >= self.stiffness_max_n_per_m:
             raise ParameterError(
                 f'EstimatorConfig.stiffness_min_n_per_m = {self.stiffness_min_n_per_m:g} must '
