@@ -7,7 +7,10 @@ radius are impassable and skipped with a note) and for a terrain change dense ->
 in mid-run, the plant of the model core (``core.plant.Plant``, paper kind, 1 ms internal
 step) is driven by the simulator's default load scenario (a step from 0 to 16 929 N at
 0.5 s) and sampled like the simulator samples it (config/simulator.yaml defaults: wheel and
-deflection at 200 Hz with 0.5 mm / 10 mm/s noise, load with 50 N noise, seeded). The filter
+deflection at 200 Hz with 0.5 mm / 10 mm/s noise, load with 50 N noise, the actuator force
+(nil, no actuation) measured with 50 N noise, seeded) and the filter predicts with the
+measured load and actuator force, as the estimator node does by default (force_input
+measured). The filter
 runs with its default configuration (config/estimator.yaml defaults: nominal profile
 paper_loose_sand for Ms, Mss, Cs and the initial stiffness) on every soil: on all but the
 nominal soil its masses are wrong, as they would be on a vehicle.
@@ -162,6 +165,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         'nees_time_average': anees, 'nees_time_average_bounds_95': [a_lo, a_hi],
         'nees_samples': int(k_n), 'nees_effective_samples': k_eff,
         'us_per_step': step_us, 'counters': dict(est.counters),
+        'mass_scale': float(est.x[7]), 'mass_scale_sigma': float(math.sqrt(est.P[7, 7])),
         'model_changes': est.reinit_reasons.get('persistent_rejection', 0),
         'reinits': {k: v for k, v in est.reinit_reasons.items() if k != 'persistent_rejection'},
     }

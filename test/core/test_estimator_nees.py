@@ -123,3 +123,49 @@ def test_integrated_autocorrelation_time_of_an_ar1_series():
         x[k] = 0.8 * x[k - 1] + e[k]
     assert integrated_autocorrelation_time(x) == pytest.approx(9.0, rel=0.1)
     assert integrated_autocorrelation_time(e) == pytest.approx(1.0, abs=0.1)
+
+
+def test_unidentifiable_clay_keeps_an_honest_sinkage(library):
+    """Wong's heavy clay WES 25: a sinkage of nanometres, K under no measurement's reach. Its
+    NEES is of (sinkage, deflection), 2 dof. Without the variance floor on ln K the first-order
+    EKF stopped ln K 12 below the truth with sigma 0.02 and put the sinkage 0.4 mm off at 3.6
+    of its sigma: 31 % of the samples inside, 69 % above the bound (bench_estimator.py). With
+    it, 90-96 % inside over six seeds; bounds: 2.5 % above is consistent, at most 10 % above
+    and 85 % inside are asserted. K's sigma stays that of a bound (at least the floor's 0.25,
+    so the node flags K invalid: valid_stiffness_rel_sigma 0.2)."""
+    r = bench_estimator.run(library, ('heavy_clay_wes_25',), 4.0, seed=14)
+    assert r['nees_dof'] == 2
+    assert r['nees_above_95'] <= 0.10, r
+    assert r['nees_inside_95'] >= 0.85, r
+    assert r['counters'].get('stiffness_unidentified', 0) > 0
+
+
+def test_the_floor_leaves_an_identifiable_soil_alone(library):
+    """On dense sand (static sinkage 8 mm, the least of the identifiable library soils) the
+    predicted sinkage F / K never falls below IDENTIFIABLE_SINKAGE_M: no floor, and K within
+    1 % after convergence."""
+    r = bench_estimator.run(library, ('paper_dense_sand',), 3.0, seed=15)
+    assert r['counters'].get('stiffness_unidentified', 0) == 0
+    assert abs(r['stiffness_error']) < 0.01
+
+
+def test_mass_scale_does_not_drift_at_rest(library):
+    """On the nominal soil itself the true mass scale is 1 (mu = 0). The masses leave no trace
+    in a soil at rest; learned from the inputs' and the state's noise there, mu drifted to
+    -1.4 +- 0.25 (5.6 sigma) in 6 s. Learned only while the soil moves, it stays within 3 of
+    its sigmas of the truth."""
+    r = bench_estimator.run(library, (NOMINAL,), 6.0, seed=16)
+    assert abs(r['mass_scale']) <= 3.0 * r['mass_scale_sigma'], r
+
+
+def test_motion_noise_is_a_density():
+    """The unmodelled-dynamics noise of one step is a white acceleration of density
+    (rel acc)^2 2 tau: over a second the velocity variance it adds is the same at 200 Hz and
+    1 kHz (a per-step variance fixed in steps made a 1 kHz filter five times as confident of a
+    model error it cannot see)."""
+    from tyre_soil_ros.core.estimator import _motion_noise
+    acc, rel, tau = np.array([0.0, 2.0, 1.0]), 0.3, 0.0025
+    per_second = {hz: _motion_noise(acc, rel, 1.0 / hz, tau) * hz for hz in (200, 1000)}
+    for i in (4, 5):
+        assert per_second[200][i, i] == pytest.approx(per_second[1000][i, i], rel=1e-12)
+        assert per_second[200][i, i] == pytest.approx((rel * acc[i - 3]) ** 2 * 2 * tau)

@@ -77,19 +77,22 @@ def _nis(y, s):
     return y0 * y0 / a + (y1 - b * y0 / a) ** 2 / schur
 
 
-def _motion_noise(dv, rel, dt):
-    """Process noise of the soil's unmodelled dynamics over one step: the velocity change
-    the model gives the soil and sub-soil masses (dv, m/s: their acceleration at the step's
-    start times dt, the same in a re-run whatever the cached discretisation) is uncertain by
-    ``rel`` of itself (their mass ratio and sub-soil damping are priors, not estimated:
-    doc/estimator.md "Honest uncertainties"), the position by half a step of it. Nil at
-    rest."""
+def _motion_noise(acc, rel, dt, tau):
+    """Process noise of the soil's unmodelled dynamics over one step: the acceleration the
+    model gives the soil and sub-soil masses (acc, m/s^2, at the step's start, the same in a
+    re-run whatever the cached discretisation) is uncertain by ``rel`` of itself (their mass
+    ratio and sub-soil damping are priors, not estimated: doc/estimator.md "Honest
+    uncertainties"). That error is a force proportional to the motion, correlated over the
+    transient, not white: it is taken as a white acceleration of density (rel acc)^2 2 tau
+    (the white-noise equivalent of an error correlated over tau), so the velocity variance
+    it adds over a transient does not shrink with the sample rate. Nil at rest."""
     q = np.zeros((NX, NX))
     for i in (1, 2):
-        v = (rel * float(dv[i])) ** 2
-        q[i, i] = v * dt * dt / 4.0
-        q[i, i + 3] = q[i + 3, i] = v * dt / 2.0
-        q[i + 3, i + 3] = v
+        qa = (rel * float(acc[i])) ** 2 * 2.0 * tau
+        # Discrete white-noise acceleration: [[dt^3/3, dt^2/2], [dt^2/2, dt]] qa.
+        q[i, i] = qa * dt ** 3 / 3.0
+        q[i, i + 3] = q[i + 3, i] = qa * dt * dt / 2.0
+        q[i + 3, i + 3] = qa * dt
     return q
 
 
@@ -383,7 +386,7 @@ class SoilStiffnessEKF:
         rel = self._config.dynamics_rel_sigma
         if rel > 0.0:
             acc = self.model.acceleration(xm, u, x[6], x[7], contact)
-            q = q + _motion_noise(acc * dt, rel, dt)
+            q = q + _motion_noise(acc, rel, dt, self._config.dynamics_correlation_s)
         p_tt = self._ekf.P[6, 6]
         floor = self._unidentified_variance(load_n, x[6])
         if p_tt > SECOND_ORDER_VARIANCE and not floor:
@@ -407,6 +410,11 @@ class SoilStiffnessEKF:
         self._steps += 1
         self._time_s += dt
         self._check_health()
+
+    def _soil_moving(self, k):
+        """The soil's estimated velocity is beyond k of its sigma (k = 0: False)."""
+        x, p = self._ekf.x, self._ekf.P
+        return k > 0.0 and x[4] * x[4] > k * k * p[4, 4]
 
     def _unidentified_variance(self, load_n, theta):
         """The least variance of ln K while the sinkage it predicts, F / K, is below
@@ -437,13 +445,20 @@ class SoilStiffnessEKF:
         is exact at the reference and within O(refresh_tolerance) = 1 % of the load and force
         terms in between - a noise model, not a state."""
         bd = self.model.reference_bd(dt, contact)
-        key = (dt, contact, self._health.q_scale)
+        cfg = self._config
+        # The white accelerations stand for a model not yet matched to the soil: once ln K
+        # is known (sigma below mass_learning_sigma) the model of a soil at rest is exact
+        # (Zs = F/K; the masses and dampers leave no trace) and they are scaled by
+        # rest_accel_fraction (the motion's own error is dynamics_rel_sigma's).
+        rest = self._ekf.P[6, 6] <= cfg.mass_learning_sigma ** 2
+        key = (dt, contact, self._health.q_scale, rest)
         hit = self._q_cache.get(key)
         if hit is None or hit[0] is not bd:
             if len(self._q_cache) >= 32:
                 self._q_cache.clear()
-            hit = self._q_cache[key] = (bd, process_noise(dt, bd, self._config.noise,
-                                                          self._health.q_scale))
+            hit = self._q_cache[key] = (bd, process_noise(
+                dt, bd, cfg.noise, self._health.q_scale,
+                cfg.rest_accel_fraction ** 2 if rest else 1.0))
         return hit[1]
 
     def _check_health(self):
@@ -520,12 +535,17 @@ class SoilStiffnessEKF:
             p[6:, :6] = 0.0
             p[:6, 6:] = 0.0
             self._count('parameters_held')
-        elif p[6, 6] > self._config.mass_learning_sigma ** 2:
+        elif p[6, 6] > self._config.mass_learning_sigma ** 2 or (
+                self._config.mass_learning_motion > 0.0
+                and not self._soil_moving(self._config.mass_learning_motion)):
             # While K is still uncertain, mu is a "consider" parameter (Schmidt): its
             # uncertainty widens the prediction through the Jacobian but the update does not
             # move it (zero cross-covariance, hence zero gain). Otherwise a stiffness error
             # early in a transient is explained as a mass error (a slower response) and mu
-            # runs away.
+            # runs away. So it is while the soil is at rest (its estimated velocity within
+            # mass_learning_motion of its sigma): the masses leave no trace in a soil at rest,
+            # and mu learned from the noise of the inputs and of the state drifted, on the
+            # nominal soil itself (true mu 0), to -1.4 +- 0.25 in 6 s (doc/estimator.md).
             p[7, :7] = 0.0
             p[:7, 7] = 0.0
             self._count('mass_considered')

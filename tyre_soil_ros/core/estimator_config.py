@@ -136,6 +136,19 @@ class EstimatorConfig:
       stiffness (doc/model.md §3, exponent 1/n) and its variance grows by this fraction of
       the shift, squared.
 
+    * ``dynamics_correlation_s`` (2.5 ms): the time over which that error keeps its sign
+      (assumption: half the 200 Hz sensor period, which gives the per-step noise the filter
+      was measured with at 200 Hz); it makes the motion noise a density, so a faster sensor
+      does not make the filter more confident of a model error it cannot see.
+
+    ``unidentified_log_stiffness_sigma`` (0.25): while the sinkage the filter predicts,
+    F / K, is below ``IDENTIFIABLE_SINKAGE_M``, the variance of ln K is kept at least
+    (sigma_raw / (F / K))^2 up to this sigma squared (sigma_raw: one sample's noise of
+    Zw - delta): the likelihood of ln K is flat above a bound there, and the first-order EKF
+    would keep the information it gathered at a lower K (doc/estimator.md "Honest
+    uncertainties"; 0: no floor). ``mass_learning_motion`` (3): the mass scale is learned
+    only while the soil's estimated velocity exceeds this many of its sigmas (0: always).
+
     ``unloaded_fraction``: below this fraction of ``nominal_load_n`` the updates leave ln K
     and the mass scale as they are (a sinkage F/K of nil load says nothing on K).
     ``pressure_input_lag_s``: the time constant of the low-pass the pressure given to
@@ -163,8 +176,11 @@ class EstimatorConfig:
     unloaded_fraction: float = 0.1
     pressure_input_lag_s: float = 0.5
     dynamics_rel_sigma: float = 0.32
+    dynamics_correlation_s: float = 0.0025
     pressure_stiffness_spread: float = LAW_SPREAD
     unidentified_log_stiffness_sigma: float = 0.25
+    mass_learning_motion: float = 3.0
+    rest_accel_fraction: float = 0.2
 
     def __post_init__(self):
         check('EstimatorConfig', 'nominal_load_n', self.nominal_load_n, 0.0, 1e7, low_open=True)
@@ -191,10 +207,14 @@ class EstimatorConfig:
         check('EstimatorConfig', 'unloaded_fraction', self.unloaded_fraction, 0.0, 1.0)
         check('EstimatorConfig', 'pressure_input_lag_s', self.pressure_input_lag_s, 0.0, 100.0)
         check('EstimatorConfig', 'dynamics_rel_sigma', self.dynamics_rel_sigma, 0.0, 10.0)
+        check('EstimatorConfig', 'dynamics_correlation_s', self.dynamics_correlation_s, 0.0,
+              10.0)
         check('EstimatorConfig', 'pressure_stiffness_spread', self.pressure_stiffness_spread,
               0.0, 100.0)
         check('EstimatorConfig', 'unidentified_log_stiffness_sigma',
               self.unidentified_log_stiffness_sigma, 0.0, 10.0)
+        check('EstimatorConfig', 'mass_learning_motion', self.mass_learning_motion, 0.0, 1e3)
+        check('EstimatorConfig', 'rest_accel_fraction', self.rest_accel_fraction, 0.0, 1.0)
         if self.stiffness_min_n_per_m >= self.stiffness_max_n_per_m:
             raise ParameterError(
                 f'EstimatorConfig.stiffness_min_n_per_m = {self.stiffness_min_n_per_m:g} must '

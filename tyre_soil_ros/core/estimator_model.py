@@ -175,9 +175,10 @@ class AugmentedModel:
                 dad_t, dbd_t, dad_m, dbd_m)
 
 
-def process_noise(dt, bd, noise, q_scale):
+def process_noise(dt, bd, noise, q_scale, accel_scale=1.0):
     """Q over a step of dt (s): load and force noise through Bd, white acceleration on each
-    mass (the wheel's and soil's scaled by ``q_scale``), random walks on ln K and mu."""
+    mass (all three scaled by ``accel_scale``, the wheel's and soil's also by ``q_scale``),
+    random walks on ln K and mu."""
     n = noise
     q = np.zeros((NX, NX))
     b_load, b_force = bd[:, 0], bd[:, 1]
@@ -188,9 +189,9 @@ def process_noise(dt, bd, noise, q_scale):
     # measurements instead of a model that is (for now) wrong.
     # The sub-soil mass is not measured: noise on it would let Zss absorb a wrong
     # stiffness (Zs = F/Ks + Zss), so it gets its own, unscaled density.
-    for i, qa in enumerate((n.accel_noise ** 2 * q_scale,
-                            n.accel_noise ** 2 * q_scale,
-                            n.subsoil_accel_noise ** 2)):
+    for i, qa in enumerate((n.accel_noise ** 2 * q_scale * accel_scale,
+                            n.accel_noise ** 2 * q_scale * accel_scale,
+                            n.subsoil_accel_noise ** 2 * accel_scale)):
         # Discrete white-noise acceleration: [[dt^3/3, dt^2/2], [dt^2/2, dt]] qa.
         q[i, i] += qa * dt ** 3 / 3.0
         q[i, i + 3] += qa * dt ** 2 / 2.0
