@@ -1,6 +1,6 @@
 """Estimator accuracy and cost benchmark (issue 4); prints a table, writes a JSON file.
 
-    python bench/bench_estimator.py [--quick] [--out bench/results/estimator.json]
+    python bench/bench_estimator.py [--quick] [--seed-offset N] [--out FILE.json]
 
 For every soil in the library (those whose Bekker sinkage at the nominal load exceeds the tyre
 radius are impassable and skipped with a note) and for a terrain change dense -> loose sand
@@ -201,7 +201,11 @@ def main(argv=None):
     parser.add_argument('--seeds', type=int, default=0,
                         help='instead: the NEES share of the library rows over this many other '
                         'seeds (1000, 1001, ...), mean and runs at >= 90 %%')
+    parser.add_argument('--seed-offset', type=int, default=0,
+                        help='add this to every scenario\'s seed (the same table on other '
+                        'noise)')
     args = parser.parse_args(argv)
+    off = args.seed_offset
     library = load_profiles()
     tyre = PlantConfig(soil=library[NOMINAL_PROFILE]).tyre
     if args.seeds:
@@ -213,17 +217,18 @@ def main(argv=None):
         if z0 >= tyre.radius_m:
             skipped.append((name, z0))
             continue
-        rows.append(('library', run(library, (name,), duration, seed=len(rows))))
+        rows.append(('library', run(library, (name,), duration, seed=off + len(rows))))
     change = run(library, ('paper_dense_sand', 'paper_loose_sand'),
-                 5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0, seed=99)
+                 5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0,
+                 seed=off + 99)
     rows.append(('terrain change', change))
     change_1k = run(library, ('paper_dense_sand', 'paper_loose_sand'),
                     5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0,
-                    seed=98, rate_hz=1000.0)
+                    seed=off + 98, rate_hz=1000.0)
     rows.append(('terrain change 1 kHz', change_1k))
     # Pressure plant: the CTIS deflates 276 -> 150 kPa from 3 s (10 kPa/s), so K_soil follows
     # the growing contact patch (a slow change the random walk tracks, no model change).
-    deflate = run(library, ('paper_loose_sand',), 10.0 if args.quick else 20.0, seed=97,
+    deflate = run(library, ('paper_loose_sand',), 10.0 if args.quick else 20.0, seed=off + 97,
                   kind='pressure', setpoint_kpa=lambda t: 276.0 if t < 3.0 else 150.0)
     rows.append(('pressure plant, deflation', deflate))
 

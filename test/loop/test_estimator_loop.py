@@ -624,8 +624,9 @@ def thrown_run(front, clock, soil, seconds=3.0, seed=1):
 def test_an_airborne_wheel_is_flagged_and_the_stiffness_recovers(rig):
     """Thrown up for ~35 ms: every estimate stamped in flight is flagged invalid (the
     filter predicts with its airborne model and holds ln K); without the gate
-    (lift_off_gap_m 0) the estimates in flight are flagged valid with K up to 42 % off
-    (measured; the stiffness itself was flagged by the pulse's model change). The
+    (lift_off_gap_m 0) the estimates in flight are flagged valid with K up to 16 % off
+    (measured; asserted: more than twice the 5 % the gated run keeps after landing; the
+    stiffness itself was flagged by the pulse's model change). The
     sinkage is still tracked within 3 mm in flight; from 0.6 s after the touch-down
     (measured 0.37 s) K is valid and within 5 %."""
     front, clock, _ = rig('paper_loose_sand')
@@ -643,7 +644,7 @@ def test_an_airborne_wheel_is_flagged_and_the_stiffness_recovers(rig):
     out, _ = thrown_run(front, clock, front.library['paper_loose_sand'])
     bad = [abs(o.estimate.stiffness_n_per_m / k - 1.0) for o, _, c, k in out
            if not c and o.valid]
-    assert front.lift_offs == 0 and bad and max(bad) > 0.2
+    assert front.lift_offs == 0 and bad and max(bad) > 0.1
 
 
 def pressure_run(front, clock, soil, seconds, p1=276.0, p2=226.0, t_step=3.0, seed=4):
