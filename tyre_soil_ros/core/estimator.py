@@ -42,7 +42,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
 
 from .errors import ParameterError
-from .estimator_config import EstimatorConfig, Gating, Noise
+from .estimator_config import EstimatorConfig, Gating, IDENTIFIABLE_SINKAGE_M, Noise
 from .estimator_health import (chi2_bounds, clamp_parameters, Consistency, nees,
                                state_problem)
 from .estimator_model import (AugmentedModel, DT_QUANTUM_S, H, NX, POSITION_LIMIT_M,
@@ -77,19 +77,22 @@ def _nis(y, s):
     return y0 * y0 / a + (y1 - b * y0 / a) ** 2 / schur
 
 
-def _motion_noise(dv, rel, dt):
-    """Process noise of the soil's unmodelled dynamics over one step: the velocity change
-    the model gives the soil and sub-soil masses (dv, m/s: their acceleration at the step's
-    start times dt, the same in a re-run whatever the cached discretisation) is uncertain by
-    ``rel`` of itself (their mass ratio and sub-soil damping are priors, not estimated:
-    doc/estimator.md "Honest uncertainties"), the position by half a step of it. Nil at
-    rest."""
+def _motion_noise(acc, rel, dt, tau):
+    """Process noise of the soil's unmodelled dynamics over one step: the acceleration the
+    model gives the soil and sub-soil masses (acc, m/s^2, at the step's start, the same in a
+    re-run whatever the cached discretisation) is uncertain by ``rel`` of itself (their mass
+    ratio and sub-soil damping are priors, not estimated: doc/estimator.md "Honest
+    uncertainties"). That error is a force proportional to the motion, correlated over the
+    transient, not white: it is taken as a white acceleration of density (rel acc)^2 2 tau
+    (the white-noise equivalent of an error correlated over tau), so the velocity variance
+    it adds over a transient does not shrink with the sample rate. Nil at rest."""
     q = np.zeros((NX, NX))
     for i in (1, 2):
-        v = (rel * float(dv[i])) ** 2
-        q[i, i] = v * dt * dt / 4.0
-        q[i, i + 3] = q[i + 3, i] = v * dt / 2.0
-        q[i + 3, i + 3] = v
+        qa = (rel * float(acc[i])) ** 2 * 2.0 * tau
+        # Discrete white-noise acceleration: [[dt^3/3, dt^2/2], [dt^2/2, dt]] qa.
+        q[i, i] = qa * dt ** 3 / 3.0
+        q[i, i + 3] = q[i + 3, i] = qa * dt * dt / 2.0
+        q[i + 3, i + 3] = qa * dt
     return q
 
 
@@ -383,9 +386,10 @@ class SoilStiffnessEKF:
         rel = self._config.dynamics_rel_sigma
         if rel > 0.0:
             acc = self.model.acceleration(xm, u, x[6], x[7], contact)
-            q = q + _motion_noise(acc * dt, rel, dt)
+            q = q + _motion_noise(acc, rel, dt, self._config.dynamics_correlation_s)
         p_tt = self._ekf.P[6, 6]
-        if p_tt > SECOND_ORDER_VARIANCE:
+        floor = self._unidentified_variance(load_n, x[6])
+        if p_tt > SECOND_ORDER_VARIANCE and not floor:
             # Second-order EKF term (Athans, Wishner & Bertolini 1968; Bar-Shalom et al. 2001
             # sec. 10.3) of the scalar parameter ln K: the transition's curvature in it,
             # f_tt = d2(Ad x + Bd u)/dtheta2, adds the variance of f_tt dtheta^2 / 2,
@@ -397,11 +401,42 @@ class SoilStiffnessEKF:
             f_tt = d2a @ xm + d2b @ u
             q = q.copy()
             q[:6, :6] += 0.5 * np.outer(f_tt, f_tt) * p_tt * p_tt
+        if floor > p_tt:
+            q = q.copy()
+            q[6, 6] += floor - p_tt
+            self._count('stiffness_unidentified')
         self._ekf.Q = q
         self._ekf.predict(u)
         self._steps += 1
         self._time_s += dt
         self._check_health()
+
+    def _soil_moving(self, k):
+        """The soil's estimated velocity is beyond k of its sigma (k = 0: False)."""
+        x, p = self._ekf.x, self._ekf.P
+        return k > 0.0 and x[4] * x[4] > k * k * p[4, 4]
+
+    def _unidentified_variance(self, load_n, theta):
+        """The least variance of ln K while the sinkage it predicts, F / K, is below
+        IDENTIFIABLE_SINKAGE_M (0 otherwise, and unloaded): (sigma_raw / (F / K))^2, capped at
+        ``unidentified_log_stiffness_sigma`` squared. sigma_raw is one sample's noise of the
+        raw sinkage Zw - delta. Where the sinkage is under the sensor noise every stiffer soil
+        explains the measurements as well (the likelihood of ln K is flat above a bound), but
+        the EKF keeps the information it gathered while ln K, and with it dZs/dln K = -Zs,
+        was lower: on Wong's heavy clay ln K stopped 12 below the truth with sigma 0.02 and
+        the sinkage 0.4 mm off at 3.6 of its sigma (doc/estimator.md "Honest
+        uncertainties"). The floor lets the measurements push ln K up to where the
+        predicted sinkage is within the noise of nil, and keeps its sigma a bound's, not a
+        measurement's."""
+        cap = self._config.unidentified_log_stiffness_sigma
+        if cap <= 0.0 or self._unloaded:
+            return 0.0
+        sinkage = abs(load_n) * math.exp(-theta)
+        if sinkage >= IDENTIFIABLE_SINKAGE_M:
+            return 0.0
+        noise = self._config.noise
+        raw = math.hypot(noise.wheel_position_m, noise.deflection_m)
+        return cap * cap if raw >= cap * sinkage else (raw / sinkage) ** 2
 
     def _process_noise(self, dt, contact=True):
         """Q over dt, cached per (dt, q_scale) and the model's reference discretisation:
@@ -410,13 +445,20 @@ class SoilStiffnessEKF:
         is exact at the reference and within O(refresh_tolerance) = 1 % of the load and force
         terms in between - a noise model, not a state."""
         bd = self.model.reference_bd(dt, contact)
-        key = (dt, contact, self._health.q_scale)
+        cfg = self._config
+        # The white accelerations stand for a model not yet matched to the soil: once ln K
+        # is known (sigma below mass_learning_sigma) the model of a soil at rest is exact
+        # (Zs = F/K; the masses and dampers leave no trace) and they are scaled by
+        # rest_accel_fraction (the motion's own error is dynamics_rel_sigma's).
+        rest = self._ekf.P[6, 6] <= cfg.mass_learning_sigma ** 2
+        key = (dt, contact, self._health.q_scale, rest)
         hit = self._q_cache.get(key)
         if hit is None or hit[0] is not bd:
             if len(self._q_cache) >= 32:
                 self._q_cache.clear()
-            hit = self._q_cache[key] = (bd, process_noise(dt, bd, self._config.noise,
-                                                          self._health.q_scale))
+            hit = self._q_cache[key] = (bd, process_noise(
+                dt, bd, cfg.noise, self._health.q_scale,
+                cfg.rest_accel_fraction ** 2 if rest else 1.0))
         return hit[1]
 
     def _check_health(self):
@@ -493,12 +535,17 @@ class SoilStiffnessEKF:
             p[6:, :6] = 0.0
             p[:6, 6:] = 0.0
             self._count('parameters_held')
-        elif p[6, 6] > self._config.mass_learning_sigma ** 2:
+        elif p[6, 6] > self._config.mass_learning_sigma ** 2 or (
+                self._config.mass_learning_motion > 0.0
+                and not self._soil_moving(self._config.mass_learning_motion)):
             # While K is still uncertain, mu is a "consider" parameter (Schmidt): its
             # uncertainty widens the prediction through the Jacobian but the update does not
             # move it (zero cross-covariance, hence zero gain). Otherwise a stiffness error
             # early in a transient is explained as a mass error (a slower response) and mu
-            # runs away.
+            # runs away. So it is while the soil is at rest (its estimated velocity within
+            # mass_learning_motion of its sigma): the masses leave no trace in a soil at rest,
+            # and mu learned from the noise of the inputs and of the state drifted, on the
+            # nominal soil itself (true mu 0), to -1.4 +- 0.25 in 6 s (doc/estimator.md).
             p[7, :7] = 0.0
             p[:7, 7] = 0.0
             self._count('mass_considered')
