@@ -46,14 +46,55 @@ def test_a_firmer_soil_restarts_the_fit_after_its_run():
     t, skipped = drive(online, dense, [200.0] * 60, rng, t)
     run = online.rule.change_samples
     assert online.soil_changes == 1 and online.resets == 1
-    # The run is held back, then becomes the new fit's first samples.
-    assert skipped == ['unexplained'] * (run - 1)
+    # The run is held back, then dropped with the restart (taken in the change's
+    # transient); the new fit settles for settle_s (not due: 19 periods of 0.05 s).
+    settle = round(online.rule.settle_s / online.rule.period_s) - 1
+    assert skipped == ['unexplained'] * (run - 1) + ['restarted'] + ['not_due'] * settle
     est = online.estimate()
-    assert est.samples == 60 and not est.n_identified
+    taken = 60 - run - settle
+    assert est.samples == taken and not est.n_identified
     truth = identify(dense, FEDA, 200.0, F).sinkage_m
-    # 60 samples of 0.7 mm noise on an 8 mm sinkage: the mean is within 3 sigma of the mean.
+    # 36 samples of 0.7 mm noise on an 8 mm sinkage: the mean is within 3 sigma of the mean.
     assert online.fit.predict_sinkage_m(200.0, F) == pytest.approx(
-        truth, abs=3 * SIGMA_M / np.sqrt(60))
+        truth, abs=3 * SIGMA_M / np.sqrt(taken))
+
+
+#: The ringing of the sinkage after the demo drive's terrain change onto paper_dense_sand
+#: (measured offline, test/loop/test_planner_drive.py): about 8.7 Hz, 4 mm at first, decaying
+#: with a time constant of about 0.2 s, about a steady 5.9 mm.
+RING_HZ, RING_M, RING_TAU_S, RING_MEAN_M = 8.7, 4e-3, 0.2, 5.9e-3
+
+
+def ringing(t_s):
+    """(sinkage m, rate m/s) of the ringing at t (s after the change)."""
+    w = 2 * np.pi * RING_HZ
+    decay = RING_M * np.exp(-t_s / RING_TAU_S)
+    return (RING_MEAN_M + decay * np.cos(w * t_s),
+            decay * (-w * np.sin(w * t_s) - np.cos(w * t_s) / RING_TAU_S))
+
+
+@pytest.mark.parametrize('settle_s', [0.0, SteadyRule().settle_s])
+def test_a_restarted_fit_settles_before_it_samples_the_ringing(settle_s):
+    """After a restart the estimator offers every 5 ms stamp while none is taken; the rate
+    rule alone takes the turning points of the ringing (its farthest sinkage: 5.9 % off the
+    steady one on average in the first second, the first one 29 %), the default settling
+    none of it (within 0.5 %: 4 mm decayed for 1 s)."""
+    online = BekkerOnline(NOMINAL, FEDA, SteadyRule(settle_s=settle_s))
+    online.reset()
+    taken = []
+    for i in range(400):                                # 2 s at 200 Hz
+        t_s = i * 0.005
+        t_ns = int(round(t_s * NS))
+        if not online.due(t_ns):
+            continue
+        z, rate = ringing(t_s)
+        if online.offer(t_ns, z, rate, 200.0, F, F) is None:
+            taken.append((t_s, z))
+    first = [abs(z / RING_MEAN_M - 1.0) for t_s, z in taken if t_s < 1.0 + settle_s]
+    if settle_s == 0.0:
+        assert np.mean(first) > 0.05 and max(first) > 0.25
+    else:
+        assert min(t for t, _ in taken) >= settle_s and max(first) < 0.005
 
 
 @pytest.mark.parametrize('name', soft_soils())

@@ -346,14 +346,33 @@ def test_bad_soil_estimates_and_loads_are_counted_and_ignored():
     held = drive.log[-1][2]
     now = drive.now
     loop.bekker_k(-5.0, 1.0, True, now)
-    loop.bekker_k(1e6, 1.0, False, now)
     loop.bekker_n(4.0, 0.1, True, now)
     loop.load(math.nan, now)
     loop.rejected('bekker_k', 'non_finite', 'Bekker k (vector.x) is nan')
-    for reason in ('bekker_k_out_of_range', 'bekker_k_flagged_invalid',
-                   'bekker_n_out_of_range', 'load_out_of_range', 'bekker_k_non_finite'):
+    for reason in ('bekker_k_out_of_range', 'bekker_n_out_of_range', 'load_out_of_range',
+                   'bekker_k_non_finite'):
         assert loop.rejections[reason] == 1, reason
     assert outputs(loop.decide(now))[0].setpoint_kpa == held
+
+
+def test_a_k_flagged_invalid_drops_the_soil_and_holds_the_tyre_within_the_limits():
+    """The estimator flags k invalid after it restarts its fit on a new soil: the k held
+    describes the soil left behind, so the planner holds the measured pressure (clamped into
+    the limits of the speed), as before any estimate, until a valid k arrives."""
+    loop = make_loop()
+    give_soil(loop, LIBRARY['dry_sand_lll'])
+    drive = Drive(loop, ctis=Ctis(), speed_kmh=30.0)
+    drive.run(10.0)                                 # deflating from 276 towards 144.4 kPa
+    measured = drive.pressure
+    assert 150.0 < measured < 270.0
+    loop.bekker_k(1e6, 1.0, False, drive.now)
+    assert loop.rejections['bekker_k_flagged_invalid'] == 1 and loop.soil is None
+    out = drive.tick()
+    assert out.binding == 'no_estimate' and out.prediction['soil_estimated'] == 0.0
+    assert out.setpoint_kpa == pytest.approx(measured, abs=1e-9)
+    assert 'no soil estimate' in loop.status(drive.now).message
+    give_soil(loop, LIBRARY['dry_sand_lll'], drive.now)      # the new fit's first valid k
+    assert drive.run(40.0).setpoint_kpa == pytest.approx(144.369230769, abs=1e-6)
 
 
 def test_a_decision_without_admissible_pressure_holds_the_last_setpoint():

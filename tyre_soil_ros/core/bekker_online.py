@@ -25,14 +25,27 @@ resets, a run of ``change_samples`` consecutive steady samples (5 [assumption]: 
 of a second at the default period, longer than a single outlier, shorter than the settling
 after a change) each more than ``change_sigmas`` (4 [assumption]: a false alarm of a
 Gaussian sample about 6e-5, to the power of the run) from the fit's prediction
-(``SoilFit.deviation``) is a soil the fit does not describe: the fit restarts from that run
-(counted in ``soil_changes`` and ``resets``). This is how a change the filter follows by
-its stiffness walk alone (no model change) still renews k and n. Only a fit of
-``min_samples`` samples judges.
+(``SoilFit.deviation``) is a soil the fit does not describe: the fit restarts (counted in
+``soil_changes`` and ``resets``). This is how a change the filter follows by its stiffness
+walk alone (no model change) still renews k and n. Only a fit of ``min_samples`` samples
+judges.
 
-n is the nominal profile's, flagged, until the pressures sampled span
-``SoilFitConfig.min_pressure_span_kpa`` (30 kPa) and the fitted n is certain enough; k is
-valid once ``min_samples`` samples are in (with the nominal n until then).
+**Settling after a restart.** A new soil under a loaded wheel rings: the wheel and the soil
+masses swing about the new equilibrium. The rate rule cannot see it, because it is checked
+only when a sample falls due, and the first stamp with a small rate is a turning point of the
+swing, its farthest sinkage. Measured offline on the demo's drive (the terrain change from
+loose sand to ``paper_dense_sand`` at 52 s, ``test/loop/test_planner_drive.py``): the
+sinkage rings at about 8.7 Hz, 3 mm at first and 0.3 mm after 0.4 s; the samples taken were
+its peaks and troughs (9.7 mm and 5.3-6.3 mm around a steady 5.9 mm), and they moved the
+fitted n from 0.80 to 0.94. So a restarted fit takes no sample for ``settle_s`` from its
+first stamp that passes the rules above (1 s [assumption: the ringing measured there is down to
+about 0.1 mm, under 2 % of the sinkage, 0.8 s after the change]; skipped as ``settling``),
+and the run that restarts the fit is dropped with it (it was taken in the same transient).
+
+n is the nominal profile's until the pressures sampled span
+``SoilFitConfig.min_pressure_span_kpa`` (30 kPa), then the fit's posterior with the
+library's spread as its prior (``core.soil_fit``), flagged identified once certain enough;
+k is valid once ``min_samples`` samples are in.
 """
 
 from dataclasses import dataclass
@@ -54,6 +67,7 @@ class SteadyRule:
     min_samples: int = 20
     change_sigmas: float = 4.0
     change_samples: int = 5
+    settle_s: float = 1.0
 
     def __post_init__(self):
         check('SteadyRule', 'period_s', self.period_s, 0.0, 3600.0, low_open=True)
@@ -65,12 +79,14 @@ class SteadyRule:
         check('SteadyRule', 'min_samples', self.min_samples, 1, 1e9)
         check('SteadyRule', 'change_sigmas', self.change_sigmas, 0.0, 1e6, low_open=True)
         check('SteadyRule', 'change_samples', self.change_samples, 1, 1e9)
+        check('SteadyRule', 'settle_s', self.settle_s, 0.0, 3600.0)
 
 
 @dataclass(frozen=True)
 class BekkerEstimate:
     """What the estimator publishes: k (N/m^(n+2)) and n with their std and flags; stamp of
-    the latest sample. ``n_sigma`` is 0 while n is the nominal profile's (not an estimate)."""
+    the latest sample. ``n_sigma`` is the fit's (the prior's, the library's spread, while n
+    is the nominal profile's); ``k_sigma`` is given n until n is identified."""
 
     stamp_ns: int
     k: float
@@ -92,20 +108,25 @@ class BekkerOnline:
         self.resets = 0
         self.soil_changes = 0
         self._clear()
+        self._settling = False      # the first fit (no restart) does not settle
 
     def _clear(self):
         self.fit.reset()
         self._last_ns = None
         self._new = None
         self._run = []              # consecutive samples the fit does not explain
+        self._settling = True       # the settling starts at the next candidate
+        self._settle_until = None   # no samples before (ns)
 
     def reset(self):
-        """Forget every sample (a new soil: a model change, a reset); counted."""
+        """Forget every sample (a new soil: a model change, a reset) and settle; counted."""
         self._clear()
         self.resets += 1
 
     def due(self, t_ns):
         """True when a sample at t would respect ``period_s`` (check before computing one)."""
+        if self._settle_until is not None and t_ns < self._settle_until:
+            return False
         return self._last_ns is None or t_ns - self._last_ns >= self.rule.period_s * 1e9
 
     def offer(self, t_ns, sinkage_m, sinkage_rate_mps, pressure_kpa, load_n, load_before_n,
@@ -127,6 +148,11 @@ class BekkerOnline:
             return 'too_shallow'
         if not all(map(math.isfinite, (sinkage_m, pressure_kpa, load_n))):
             return 'unusable'
+        if self._settling:
+            self._settling = False
+            self._settle_until = t_ns + int(rule.settle_s * 1e9)
+        if self._settle_until is not None and t_ns < self._settle_until:
+            return 'settling'
         sample = (pressure_kpa, load_n, sinkage_m)
         self._last_ns = t_ns
         if self.fit.samples >= rule.min_samples and \
@@ -134,12 +160,11 @@ class BekkerOnline:
             self._run.append(sample)
             if len(self._run) < rule.change_samples:
                 return 'unexplained'
-            run = self._run
             self.reset()
             self.soil_changes += 1
-            self._last_ns = t_ns
-            for earlier in run[:-1]:
-                self.fit.add(*earlier)
+            self._settling = False
+            self._settle_until = t_ns + int(rule.settle_s * 1e9)
+            return 'restarted'
         self._run = []
         self.fit.add(*sample)
         self._new = t_ns
@@ -160,6 +185,6 @@ class BekkerOnline:
         return BekkerEstimate(
             stamp_ns=stamp_ns, k=e.k, k_sigma=e.k_sigma if math.isfinite(e.k_sigma) else 0.0,
             k_valid=e.samples >= self.rule.min_samples and math.isfinite(e.k_sigma),
-            n=e.n, n_sigma=e.n_sigma if e.n_identified else 0.0,
+            n=e.n, n_sigma=e.n_sigma,
             n_identified=e.n_identified, samples=e.samples,
             pressure_span_kpa=e.pressure_span_kpa)

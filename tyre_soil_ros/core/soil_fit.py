@@ -14,21 +14,37 @@ z(p) = exp(alpha + beta ln q(p, F)).
 
 :class:`SoilFit` keeps the weighted sufficient statistics of (1) (recursive least squares in
 information form, O(1) per sample, an optional forgetting factor for a soil change).
-n is *identified* only when the pressures seen span at least ``min_pressure_span_kpa``
-and the fitted n is inside (0, 3] with a relative standard deviation below
-``max_n_rel_sigma``; otherwise n is the nominal profile's, flagged (``n_identified`` False),
-and only alpha (hence k) is fitted.
 
-Uncertainties: the covariance of (alpha, beta) is the weighted least-squares one, scaled up
-by the reduced chi-square of the residuals when that exceeds 1 (the Birge ratio: the
-samples scatter more than their stated sigma, e.g. correlated estimator errors), never
-scaled down. sigma_k follows by first-order propagation, ln k = -alpha/beta.
+**beta has a prior**: the nominal profile's 1/n with the standard deviation
+``LAW_SPREAD / n_nominal`` (:data:`LAW_SPREAD`, the library's spread of pressure laws around the
+nominal), alpha none. The estimate is the posterior (the regularised least squares of (1)):
+
+* while the pressures seen span less than ``min_pressure_span_kpa`` (or with fewer than 3
+  samples), beta is the prior's (n the nominal profile's, ``n_source`` 'nominal'): a slope
+  from pressures that have not moved is noise, and a noisy ground pressure (the load cell's
+  noise enters ln q but not the sinkage) would bias it towards 0;
+* beyond that span, beta is the posterior of the samples and the prior. n is *identified*
+  (``n_identified``, ``n_source`` 'fit') when its relative standard deviation is at most
+  ``max_n_rel_sigma``; before that it is the same posterior, flagged (``n_source``
+  'shrunk': the data's n pulled towards the nominal by the prior's weight). The consumer
+  gets the best n there is either way, and one that moves continuously from the nominal to
+  the data's as the pressure moves: a hard switch from the nominal n to the fitted one at a
+  sigma threshold would leave a planner on the nominal's law until then (on the demo's
+  second road the data's n was 0.80 +- 0.095, 12 %, for the whole segment, and the
+  nominal 1.1 put the optimum at 190 kPa against the true 151 kPa).
+
+Uncertainties: the covariance of (alpha, beta) is the posterior's, the data's information
+scaled down by the reduced chi-square of the residuals when that exceeds 1 (the Birge ratio:
+the samples scatter more than their stated sigma, e.g. correlated estimator errors), never
+up; with the nominal n it is the prior's sigma of beta and the samples' of their mean ln z,
+so a prediction's sigma grows with the distance in ln q from the samples either way.
+sigma_k follows by first-order propagation, ln k = -alpha/beta: marginal once n is
+identified, given n before (k is defined at z = 1 m, so an unidentified n makes its marginal
+sigma meaningless).
 
 A soil change: :meth:`SoilFit.deviation` is a new sample's distance from the fit's
-prediction in standard deviations (the prediction's, the sample's, and while n is the
-nominal profile's, the spread of the library's pressure laws, :data:`LAW_SPREAD`, over the
-sample's distance in ln q from the fitted ones); ``core.bekker_online`` starts a new fit on
-a run of samples that the current one does not explain.
+prediction in standard deviations (the prediction's and the sample's); ``core.bekker_online``
+starts a new fit on a run of samples that the current one does not explain.
 """
 
 from dataclasses import dataclass, field, replace
@@ -80,14 +96,14 @@ class SoilEstimate:
     k: float
     k_sigma: float
     n: float
-    n_sigma: float                  # nan when n is not identified
+    n_sigma: float                  # the prior's (LAW_SPREAD) while n is nominal
     n_identified: bool
-    n_source: str                   # 'fit' or 'nominal'
+    n_source: str                   # 'fit', 'shrunk' or 'nominal' (module docstring)
     samples: int
     pressure_span_kpa: float
     alpha: float
     beta: float
-    covariance: tuple               # ((var a, cov), (cov, var b)); var b = 0 if n nominal
+    covariance: tuple               # ((var a, cov), (cov, var b)) of the posterior
     chi2_reduced: float
 
     def predict_log_sinkage(self, ground_pressure_pa):
@@ -175,64 +191,84 @@ class SoilFit:
         """Range of the pressures seen (0 before two samples)."""
         return max(self._p_max - self._p_min, 0.0)
 
+    def _chi2(self, alpha, beta):
+        """Weighted sum of squared residuals of (1) for (alpha, beta)."""
+        sw, sx, sxx, sy, sxy, syy = self._s
+        return max(syy - 2 * alpha * sy - 2 * beta * sxy + alpha * alpha * sw
+                   + 2 * alpha * beta * sx + beta * beta * sxx, 0.0)
+
+    def _posterior(self, beta0, beta_sigma):
+        """(alpha, beta, covariance, reduced chi-square) of (1) with the prior
+        N(beta0, beta_sigma^2) on beta; the data's information divided by the Birge ratio
+        when above 1 (module docstring)."""
+        sw, sx, sxx, sy, sxy, _ = self._s
+        data = np.array([[sw, sx], [sx, sxx]])
+        rhs = np.array([sy, sxy])
+        prior = 1.0 / beta_sigma ** 2
+        scale = 1.0
+        for _ in range(2):                    # once, then again with the Birge ratio
+            cov = np.linalg.inv(data / scale + np.array([[0.0, 0.0], [0.0, prior]]))
+            alpha, beta = cov @ (rhs / scale + np.array([0.0, prior * beta0]))
+            red = self._chi2(alpha, beta) / max(self._count - 2, 1)
+            if red <= scale:
+                break
+            scale = red
+        return float(alpha), float(beta), cov, red
+
     def estimate(self):
         """The current :class:`SoilEstimate` (ParameterError before the first sample)."""
         if self._count == 0:
             raise ParameterError('SoilFit.estimate: no samples yet')
-        sw, sx, sxx, sy, sxy, syy = self._s
-        n_nom = self.nominal.n
+        sw, sx, sxx = self._s[:3]
         span = self.pressure_span_kpa
         cfg = self.config
+        beta0 = 1.0 / self.nominal.n
+        beta_sigma = LAW_SPREAD * beta0            # the prior of beta (module docstring)
+        source = 'nominal'
         det = sw * sxx - sx * sx
-        fitted = None
         if self._count >= 3 and span >= cfg.min_pressure_span_kpa and det > 1e-12 * sw * sxx:
-            beta = (sw * sxy - sx * sy) / det
-            alpha = (sy - beta * sx) / sw
-            chi2 = syy - 2 * alpha * sy - 2 * beta * sxy + alpha * alpha * sw \
-                + 2 * alpha * beta * sx + beta * beta * sxx
-            scale = max(1.0, chi2 / max(self._count - 2, 1))
-            cov = np.array([[sxx, -sx], [-sx, sw]]) / det * scale
-            n = 1.0 / beta if beta > 0.0 else math.inf
-            n_sigma = math.sqrt(cov[1, 1]) / beta ** 2 if beta > 0.0 else math.inf
-            if 0.0 < n <= 3.0 and n_sigma <= cfg.max_n_rel_sigma * n:
-                fitted = (alpha, beta, cov, n, n_sigma, chi2 / max(self._count - 2, 1))
-        if fitted is None:
-            beta = 1.0 / n_nom
-            alpha = (sy - beta * sx) / sw
-            chi2 = syy - 2 * alpha * sy - 2 * beta * sxy + alpha * alpha * sw \
-                + 2 * alpha * beta * sx + beta * beta * sxx
-            red = chi2 / max(self._count - 1, 1)
-            cov = np.array([[max(1.0, red) / sw, 0.0], [0.0, 0.0]])
-            fitted = (alpha, beta, cov, n_nom, math.nan, red)
-            identified = False
+            alpha, beta, cov, red = self._posterior(beta0, beta_sigma)
+            if beta > 0.0 and 1.0 / beta <= 3.0:
+                n_sigma = math.sqrt(cov[1, 1]) / beta ** 2
+                source = 'fit' if n_sigma <= cfg.max_n_rel_sigma / beta else 'shrunk'
+            # alpha's sigma given beta (the Gaussian's conditional variance)
+            alpha_sigma_given_n = math.sqrt(max(cov[0, 0] - cov[0, 1] ** 2 / cov[1, 1], 0.0))
+        if source == 'nominal':
+            beta = beta0
+            alpha = (self._s[3] - beta * sx) / sw
+            red = self._chi2(alpha, beta) / max(self._count - 1, 1)
+            mean_var = max(1.0, red) / sw             # of the samples' weighted mean ln z
+            x_mean = sx / sw
+            var_b = beta_sigma ** 2
+            cov = np.array([[mean_var + x_mean ** 2 * var_b, -x_mean * var_b],
+                            [-x_mean * var_b, var_b]])
+            n_sigma = beta_sigma / beta ** 2
+            alpha_sigma_given_n = math.sqrt(mean_var)
+        identified = source == 'fit'
+        if identified:
+            grad = np.array([-1.0 / beta, alpha / beta ** 2])
+            ln_k_sigma = math.sqrt(max(float(grad @ cov @ grad), 0.0))
         else:
-            identified = True
-        alpha, beta, cov, n, n_sigma, red = fitted
-        ln_k = -alpha / beta
-        grad = np.array([-1.0 / beta, alpha / beta ** 2])
-        ln_k_sigma = math.sqrt(max(float(grad @ cov @ grad), 0.0))
-        k = math.exp(ln_k)
+            ln_k_sigma = alpha_sigma_given_n / beta
+        k = math.exp(-alpha / beta)
         return SoilEstimate(
-            k=k, k_sigma=k * ln_k_sigma, n=float(n), n_sigma=float(n_sigma),
-            n_identified=identified, n_source='fit' if identified else 'nominal',
-            samples=self._count, pressure_span_kpa=span, alpha=float(alpha),
-            beta=float(beta), covariance=tuple(tuple(float(v) for v in r) for r in cov),
+            k=k, k_sigma=k * ln_k_sigma, n=1.0 / beta, n_sigma=float(n_sigma),
+            n_identified=identified, n_source=source, samples=self._count,
+            pressure_span_kpa=span, alpha=float(alpha), beta=float(beta),
+            covariance=tuple(tuple(float(v) for v in r) for r in cov),
             chi2_reduced=float(red))
 
     def deviation(self, pressure_kpa, load_n, sinkage_m, sigma_m=None):
         """|ln z - its prediction| of a sample, in standard deviations: the prediction's
-        (the fit's covariance), the sample's (``sigma_m`` / z, scaled by the fit's reduced
-        chi-square when above 1) and, while n is the nominal's, :data:`LAW_SPREAD` of beta
-        times the sample's distance in ln q from the samples' weighted mean (ParameterError
-        before the first sample)."""
+        (the fit's covariance, which holds the prior's sigma of beta while n is not
+        identified) and the sample's (``sigma_m`` / z, scaled by the fit's reduced
+        chi-square when above 1) (ParameterError before the first sample)."""
         est = self.estimate()
-        x = math.log(float(ground_pressure_pa(self.tyre, pressure_kpa, load_n)))
-        ln_z, sd = est.predict_log_sinkage(math.exp(x))
+        q = float(ground_pressure_pa(self.tyre, pressure_kpa, load_n))
+        ln_z, sd = est.predict_log_sinkage(q)
         z = max(float(sinkage_m), self.config.min_sinkage_m)
         sigma = self.config.sinkage_sigma_m if sigma_m is None else sigma_m
         var = float(sd) ** 2 + max(1.0, est.chi2_reduced) * (sigma / z) ** 2
-        if not est.n_identified:
-            var += (LAW_SPREAD * est.beta * (x - self._s[1] / self._s[0])) ** 2
         return abs(math.log(z) - float(ln_z)) / math.sqrt(var)
 
     def predict_sinkage_m(self, pressure_kpa, load_n):

@@ -251,9 +251,14 @@ class PlannerLoop:
         return []
 
     def bekker_k(self, k, sigma, valid, now_ns):
-        """estimate/bekker_k: k (N/m^(n+2)), its std, validity."""
+        """estimate/bekker_k: k (N/m^(n+2)), its std, validity. A k flagged invalid drops the
+        soil estimate (counted): its producer has restarted its fit on a new soil (too few
+        samples yet), so the k held describes the soil the wheel has left, and the planner
+        holds the measured pressure within the limits until a valid k arrives."""
         if not valid:
-            self._reject('bekker_k_flagged_invalid', 'Bekker k flagged invalid by its producer')
+            self._reject('bekker_k_flagged_invalid', 'Bekker k flagged invalid by its producer '
+                                                     '(a new fit): soil estimate dropped')
+            self.bekker['k'] = None
         elif not 0.0 < k <= 1e10:
             self._reject('bekker_k_out_of_range', f'Bekker k = {k:g} outside (0, 1e10]')
         else:
