@@ -10,7 +10,7 @@ import pytest
 from tyre_soil_ros.core.errors import ParameterError
 from tyre_soil_ros.core.mobility import (FEDA_PRESETS, FEDA_SECTION_HEIGHT_M, FlexingLoss,
                                          Limits, LoadRating, MobilityModel, optimise,
-                                         paper_law_pressure_kpa, Preset,
+                                         optimum_interval, paper_law_pressure_kpa, Preset,
                                          soilflex_peak_stress_kpa, SpeedTable, Traction)
 from tyre_soil_ros.core.params import FEDA, HMMWV
 from tyre_soil_ros.core.plant import Ctis
@@ -431,3 +431,27 @@ def test_bekker_soil_has_the_estimated_modulus_at_any_width():
     a, b = optimise(sand, F, 30.0, 276.0), optimise(soil, F, 30.0, 276.0)
     assert a.optimal_pressure_kpa == b.optimal_pressure_kpa
     assert a.resistance_optimal_n == pytest.approx(b.resistance_optimal_n, rel=1e-12)
+
+
+def test_optimum_interval_holds_the_true_optimum_and_narrows_with_the_accuracy():
+    """The planner's tolerance from a stated sinkage accuracy: the interval contains the true
+    soil's optimum (the true law is in the set), shrinks to it as the accuracy goes to 0 and
+    grows with it; on dense sand at 15 km/h, 10 % gives about 138.9-172.1 kPa around
+    150.6 kPa; a law within the accuracy has its optimum inside, one outside may not."""
+    soil = LIBRARY['paper_dense_sand']
+    model = planner_defaults_model()
+    p_true = optimise(soil, F, 15.0, None, model).optimal_pressure_kpa
+    wide = optimum_interval(soil, F, 15.0, model, 0.10, n_points=61)
+    narrow = optimum_interval(soil, F, 15.0, model, 0.02, n_points=61)
+    tiny = optimum_interval(soil, F, 15.0, model, 1e-4, n_points=61)
+    assert wide[0] < narrow[0] <= p_true <= narrow[1] < wide[1]
+    assert tiny == pytest.approx((p_true, p_true), rel=2e-3)
+    assert p_true == pytest.approx(150.6, abs=0.1)
+    assert wide == pytest.approx((138.9, 172.1), abs=0.5)
+    with pytest.raises(ParameterError, match='optimum_interval.accuracy'):
+        optimum_interval(soil, F, 15.0, model, 0.0)
+
+
+def planner_defaults_model():
+    from tyre_soil_ros.schemas.planner import build_model, SCHEMA
+    return build_model({p.name: p.default for p in SCHEMA})

@@ -13,14 +13,14 @@ plant's. The set of Bekker laws that meet that statement, {(k, n): |z(p; k, n) /
 - 1| <= 0.1 for p in [100, 700] kPa} with z the planner's own prediction chain
 (``MobilityModel.curve``: patch at p, then z = (q / k)^(1/n)), is, for each n, an interval of
 ln k: ln z = (ln q - ln k) / n must stay within [ln 0.9, ln 1.1] of the true ln z0 at every
-pressure. :func:`optimum_interval` sweeps n and that interval of k and takes the smallest and
-the largest optimum ``core.mobility.optimise`` gives on them: any estimate as accurate as
-stated puts the optimum there. On dense sand at 10 km/h (decision speed 15 km/h) the true
-optimum is interior, 150.6 kPa, and the interval is about 138.9-172.1 kPa (-7.8 % / +14.2 %:
-R(p) is flat near an interior optimum, so 10 % in sinkage moves it by more than 10 %). The
-test asserts the planner's steady setpoint inside it, and the planner's predicted sinkage at
-the measured pressure within 10 % of the plant's true sinkage (the statement itself, at the
-one pressure where the plant can be read).
+pressure. ``core.mobility.optimum_interval`` sweeps n and that interval of k and takes the
+smallest and the largest optimum ``core.mobility.optimise`` gives on them: any estimate as
+accurate as stated puts the optimum there. On dense sand at 10 km/h (decision speed 15 km/h)
+the true optimum is interior, 150.6 kPa, and the interval is about 138.9-172.1 kPa (-7.8 % /
++14.2 %: R(p) is flat near an interior optimum, so 10 % in sinkage moves it by more than
+10 %). The test asserts the planner's steady setpoint inside it, and the planner's predicted
+sinkage at the measured pressure within 10 % of the plant's true sinkage (the statement
+itself, at the one pressure where the plant can be read).
 
 Measured (two runs, load average 12-16): steady at 72.4 and 71.7 s of simulated time, the
 setpoint 144.1 and 146.2 kPa against the true 150.6 kPa (-4.4 %, -3.0 %), the estimate
@@ -33,7 +33,6 @@ steady comes about 70 s of simulated time after the start. The bound is 240 s of
 (the 1 kHz simulator runs below real time on a busy 2-core machine).
 """
 
-import math
 import time
 
 import numpy as np
@@ -41,7 +40,8 @@ import pytest
 
 from ros_helpers import config_file, NodeProcess, Peer
 from tyre_soil_ros import interfaces as itf
-from tyre_soil_ros.core.mobility import bekker_soil, optimise
+from tyre_soil_ros.core.mobility import optimise
+from tyre_soil_ros.core.mobility import optimum_interval as mobility_interval
 from tyre_soil_ros.core.profiles import load_profiles
 from tyre_soil_ros.schemas import planner as planner_schema
 
@@ -68,34 +68,9 @@ def decision_speed_kmh():
     return SPEED_KMH + margin
 
 
-def optimum_interval(soil, model, accuracy=SINKAGE_ACCURACY, n_points=201, k_points=9):
-    """(lowest, highest) optimum over the Bekker laws whose predicted sinkage stays within
-    ``accuracy`` of the true soil's at every pressure of 100-700 kPa (module docstring)."""
-    ps = np.linspace(100.0, 700.0, 121)
-    curve = model.curve(soil, F, ps)
-    ln_z0 = np.log(curve['sinkage_m'])
-    ln_q = np.log(curve['ground_pressure_kPa'] * 1e3)
-    low, high = math.inf, -math.inf
-    for n in np.linspace(0.5 * soil.n, 1.5 * soil.n, n_points):
-        ln_k_max = np.min(ln_q - n * (ln_z0 + math.log(1.0 - accuracy)))
-        ln_k_min = np.max(ln_q - n * (ln_z0 + math.log(1.0 + accuracy)))
-        for ln_k in np.linspace(ln_k_min, ln_k_max, k_points) if ln_k_min <= ln_k_max else ():
-            p = optimise(bekker_soil(math.exp(ln_k), n, soil), F, decision_speed_kmh(), None,
-                         model).optimal_pressure_kpa
-            low, high = min(low, p), max(high, p)
-    return low, high
-
-
-def test_optimum_interval_holds_the_true_optimum_and_narrows_with_the_accuracy():
-    """The interval's construction: it contains the true soil's optimum (the true law is in
-    the set), shrinks to it as the accuracy goes to 0 and grows with the accuracy."""
-    soil, model = load_profiles()[SOIL], planner_model()
-    p_true = optimise(soil, F, decision_speed_kmh(), None, model).optimal_pressure_kpa
-    wide = optimum_interval(soil, model, 0.10, n_points=61)
-    narrow = optimum_interval(soil, model, 0.02, n_points=61)
-    tiny = optimum_interval(soil, model, 1e-4, n_points=61)
-    assert wide[0] < narrow[0] <= p_true <= narrow[1] < wide[1]
-    assert tiny == pytest.approx((p_true, p_true), rel=2e-3)
+def optimum_interval(soil, model, accuracy=SINKAGE_ACCURACY, n_points=201):
+    """core.mobility.optimum_interval at the test's load and decision speed."""
+    return mobility_interval(soil, F, decision_speed_kmh(), model, accuracy, n_points)
 
 
 def _stamp(msg):

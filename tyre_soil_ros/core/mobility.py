@@ -711,6 +711,40 @@ def optimise(soil: Soil, load_n, speed_kmh, current_pressure_kpa=None,
         speed_kmh=float(speed_kmh), load_n=float(load_n), constraints=constraints)
 
 
+def optimum_interval(soil: Soil, load_n, speed_kmh, model: MobilityModel = None,
+                     accuracy=0.10, n_points=201, k_points=9):
+    """(lowest, highest) optimal pressure (kPa) over the Bekker laws that predict the steady
+    sinkage within ``accuracy`` of ``soil``'s at every pressure of the CTIS range: the
+    tolerance of a planner whose soil estimate is as accurate as stated.
+
+    For each n the laws that meet the statement, |z(p; k, n) / z(p; k0, n0) - 1| <= accuracy
+    over the CTIS range with z the planner's own chain (:meth:`MobilityModel.curve`: patch
+    at p, then z = (q / k)^(1/n)), are an interval of ln k: ln z = (ln q - ln k) / n must
+    stay within [ln(1 - accuracy), ln(1 + accuracy)] of the true ln z0 at every pressure.
+    n is swept over 0.5-1.5 n0 (``n_points``), ln k over that interval (``k_points``), and
+    :func:`optimise` is taken on each law. Near an interior optimum R(p) is flat, so the
+    interval is wider in kPa than the accuracy in sinkage (dense sand at 15 km/h: 10 % of
+    sinkage gives 138.9-172.1 kPa around 150.6 kPa)."""
+    model = MobilityModel() if model is None else model
+    check('optimum_interval', 'accuracy', accuracy, 0.0, 1.0, low_open=True, high_open=True)
+    ctis = model.limits.ctis
+    ps = np.linspace(ctis.pressure_min_kpa, ctis.pressure_max_kpa, 121)
+    curve = model.curve(soil, load_n, ps)
+    ln_z0 = np.log(curve['sinkage_m'])
+    ln_q = np.log(curve['ground_pressure_kPa'] * 1e3)
+    low, high = math.inf, -math.inf
+    for n in np.linspace(0.5 * soil.n, 1.5 * soil.n, n_points):
+        ln_k_max = np.min(ln_q - n * (ln_z0 + math.log(1.0 - accuracy)))
+        ln_k_min = np.max(ln_q - n * (ln_z0 + math.log(1.0 + accuracy)))
+        if ln_k_min > ln_k_max:
+            continue
+        for ln_k in np.linspace(ln_k_min, ln_k_max, k_points):
+            p = optimise(bekker_soil(math.exp(ln_k), n, soil), load_n, speed_kmh, None,
+                         model).optimal_pressure_kpa
+            low, high = min(low, p), max(high, p)
+    return low, high
+
+
 def paper_law_pressure_kpa(soil: Soil, tyre: Tyre, load_n, ctis: Ctis = Ctis()):
     """Steady state of the paper's law e = delta - Zs = 0 on the pressure plant.
 
