@@ -202,6 +202,7 @@ def moving(speed_mps=20.0):
     {'max_deflection_ratio': 0.30}, {'max_soil_stress_kpa': 600.0},
     {'ctis_min_kpa': 120.0}, {'ctis_max_kpa': 600.0}, {'speed_margin_kmh': 10.0},
     {'standstill_speed_mps': 0.05}, {'advisory_tolerance_kpa': 1.0},
+    {'max_speed_mps': 80.0}, {'speed_timeout_s': 0.2}, {'max_load_n': 2e6},
     {'speed_table_pressures_kpa': [70.0, 90.0, 150.0, 280.0]},
     {'speed_table_max_speeds_kmh': [8.0, 16.0, 40.0, 100.0]},
 ])
@@ -221,6 +222,9 @@ def test_tightening_while_moving_is_accepted_and_logged(change):
     ({'max_soil_stress_kpa': 600.0}, None),          # from 600 (set first) to off, below
     ({'ctis_min_kpa': 80.0}, 'ctis_min_kpa 100 -> 80'),
     ({'speed_margin_kmh': 0.0}, 'speed_margin_kmh 5 -> 0'),
+    ({'max_speed_mps': 25.0}, 'max_speed_mps 60 -> 25'),
+    ({'speed_timeout_s': 30.0}, 'speed_timeout_s 0.5 -> 30'),
+    ({'max_load_n': 20000.0}, 'max_load_n 1e+06 -> 20000'),
     ({'standstill_speed_mps': 1.0}, 'standstill_speed_mps 0.1 -> 1'),
     ({'speed_table_pressures_kpa': [63.0, 84.0, 100.0, 276.0]}, 'speed_table'),
     ({'speed_table_max_speeds_kmh': [8.0, 16.0, 60.0, 105.0]}, 'speed_table'),
@@ -261,6 +265,31 @@ def test_loosening_at_standstill_is_accepted_and_logged_with_old_and_new():
     assert status['limit_loosenings'] == 1
     assert status['last_limit_loosening'].startswith('max_deflection_m 0.0762125 -> 0.1088')
     assert loop.model.limits.max_deflection_ratio == 0.5
+
+
+def test_why_the_speed_inputs_bounds_are_guarded():
+    """A lower max_speed_mps refuses the real speed and keeps the last good one, for as long
+    as speed_timeout_s: loosened together (accepted and logged at standstill only), a
+    speed-up from 10 to 104 km/h leaves the tyre at the deflection limit's ~119 kPa for the
+    whole timeout. While moving both changes are refused; with the defaults the speed-up
+    re-inflates to the highway's 276 kPa at once."""
+    loose = {**DEFAULTS, 'max_speed_mps': 5.0, 'speed_timeout_s': 60.0}
+    for values, highway_kpa in ((loose, None), (DEFAULTS, 276.0)):
+        loop = make_loop()
+        loop.speed(0.0, 0)
+        assert loop.check_parameters(values, 0) is None           # at standstill
+        loop.configure(values, 0)
+        give_soil(loop, LIBRARY['dry_sand_lll'])
+        drive = Drive(loop, speed_kmh=10.0)
+        drive.run(20.0)
+        assert drive.log[-1][2] < 125.0                           # the deflection limit
+        assert 'refused: loosening' in make_loop().check_parameters(loose, 0)
+        drive.speed_kmh = 104.0
+        out = drive.run(10.0)
+        if highway_kpa is None:
+            assert loop.rejections['speed_out_of_range'] == 100 and out.setpoint_kpa < 125.0
+        else:
+            assert out.setpoint_kpa == pytest.approx(highway_kpa, abs=1e-6)
 
 
 def test_an_unknown_or_stale_speed_is_not_standstill():

@@ -5,7 +5,7 @@ range within 10 % (issue 17's target), through the estimator's own samples.
 The estimator front end (shipped parameters; its nominal profile is loose sand, n = 1.1, so
 on most soils its prior n is wrong) is fed the pressure plant's sensors as the simulator
 gives them (wheel and deflection at 200 Hz with 0.5 mm and 0.01 m/s of noise, the load at
-200 Hz with 50 N, the tyre pressure at 100 Hz with 1 kPa), the plant at its static state
+200 Hz with 50 N, the tyre pressure at 20 Hz with 1 kPa), the plant at its static state
 under the nominal load at 276 kPa, the CTIS commanded to 226 kPa at 3 s (10 kPa/s behind
 its 5 s lag). After 25 s the fit's prediction is compared with the plant's own static
 sinkage at 61 pressures of 100-700 kPa (the plant built at each), and so is the planner's:
@@ -14,9 +14,10 @@ carcass + air-spring stiffness, which differs from the plant's table by up to 2.
 276 kPa, ``core/tyre_model.py``). ``test/core/test_soil_fit.py`` checks the fit alone on
 the plant's state with sensor-like noise.
 
-Measured (``python test/loop/test_planner_soil_estimate.py`` prints it, seed 4): the worst
-error of the fit's prediction is 1.0-2.5 % on the nine soils, the planner's 1.1-2.8 %,
-always at 700 kPa, where the fitted n is 2-4 % high. That bias is the samples' pressure: the
+Measured (``pytest -s`` prints it): the worst error of the fit's prediction is 0.0-1.5 % on
+the nine soils, the planner's 0.7-1.7 %, where the fitted n is up to 2 % high. With the
+tyre pressure at the simulator's 100 Hz instead of 20 Hz the fit's worst is 1.0-2.5 %, the
+planner's 1.1-2.8 %, at 700 kPa, n 2-4 % high. That bias is the samples' pressure: the
 estimator pairs each sinkage with its low-passed tyre pressure (0.5 s), which lags a
 10 kPa/s ramp by about 5 kPa; paired with the plant's pressure instead, the fit's worst
 error is 0.1-0.9 % (dry_sand_lll, rubicon_sandy_loam_43, clayey_soil_thailand_38).
@@ -30,15 +31,14 @@ import pytest
 
 from tyre_soil_ros.core.mobility import bekker_soil
 from tyre_soil_ros.core.params import FEDA
-from tyre_soil_ros.core.plant import Plant, PlantConfig
+from tyre_soil_ros.core.plant import Plant
 from tyre_soil_ros.core.profiles import load_library
 from tyre_soil_ros.core.soil import identify
 from tyre_soil_ros.loop.estimator import EstimatorFrontEnd
 from tyre_soil_ros.schemas import estimator as estimator_schema
 from tyre_soil_ros.schemas import planner as planner_schema
+from test_estimator_loop import Clock, pressure_run
 
-NS, MS = 1_000_000_000, 1_000_000
-T0_NS = 100 * NS                     # a zero stamp would be rejected
 F = 16_929.0
 LIBRARY = load_library()
 TARGET = 0.10
@@ -52,31 +52,13 @@ def soft_soils():
 
 
 @functools.lru_cache(maxsize=None)
-def run(name, p1=276.0, p2=226.0, seconds=25.0, t_step_s=3.0, seed=4):
+def run(name, seconds=25.0):
     """(pressures kPa, plant truth m, fit's prediction m, planner's prediction m, estimate)
-    of one soil (module docstring)."""
-    now = [T0_NS]
+    of one soil (module docstring; the stimulus is test_estimator_loop.pressure_run's)."""
+    clock = Clock()
     front = EstimatorFrontEnd({p.name: p.default for p in estimator_schema.SCHEMA}, LIBRARY,
-                              lambda: now[0])
-    plant = Plant(PlantConfig(soil=LIBRARY[name], kind='pressure', pressure_kpa=p1,
-                              nominal_load_n=F))
-    plant.patch_deflection_m = plant.static_patch_deflection(F)
-    plant.x = plant.static_state(F)
-    normal = np.random.default_rng(seed).normal
-    steps = 0
-    for k in range(int(seconds * 200)):
-        for _ in range(5):
-            plant.step(1e-3, F, 0.0, p1 if steps * 1e-3 < t_step_s else p2)
-            steps += 1
-        x, t = plant.x, T0_NS + steps * MS
-        now[0] = t
-        front.on_load(t, F + normal(0.0, 50.0))
-        front.on_force('actuator_force', t, 0.0)
-        if k % 2 == 0:
-            front.on_pressure(t, 1e3 * (plant.pressure_kpa + normal(0.0, 1.0)))
-        front.on_position('wheel', t, [x[0] + normal(0.0, 5e-4), x[3] + normal(0.0, 0.01)])
-        front.on_position('deflection', t, [x[0] - x[1] + normal(0.0, 5e-4),
-                                            x[3] - x[4] + normal(0.0, 0.01)])
+                              clock)
+    plant = pressure_run(front, clock, LIBRARY[name], seconds)
     ctis = plant.config.ctis
     ps = np.linspace(ctis.pressure_min_kpa, ctis.pressure_max_kpa, 61)
     truth = np.array([Plant(replace(plant.config, pressure_kpa=p)).static_state(F)[1]

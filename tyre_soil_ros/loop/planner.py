@@ -7,8 +7,9 @@ speed advisory) and :class:`~tyre_soil_ros.loop.controller.Event` (a line to log
 
 The decision (:meth:`PlannerLoop.decide`, on the node's timer): the target is
 ``core.mobility.optimise`` of the estimated soil (Bekker k, n), the load and the decision
-speed; before any soil estimate it is the tyre's measured pressure, clamped into the limits
-of the speed (``core.mobility.admissible_interval``). The decision speed is the measured one
+speed; before any soil estimate, and after a k flagged invalid (the estimator's fit restarted
+on a new soil), it is the tyre's measured pressure, clamped into the limits of the speed
+(``core.mobility.admissible_interval``). The decision speed is the measured one
 plus ``speed_margin_kmh`` (capped at the table's fastest setting); missing or stale
 (``speed_timeout_s``) it is the fastest setting (the conservative answer: highest p_min).
 The setpoint moves towards the target at ``pressure_rate_kpa_per_s``
@@ -19,11 +20,12 @@ fails (no admissible pressure at this load and speed, a non-positive load) holds
 setpoint and is counted. No command is output until the tyre's pressure has been measured.
 
 Parameters: :meth:`PlannerLoop.check_parameters` is the node's validator. A change of a
-safety limit (``core.mobility.compare_limits``; plus a lower ``speed_margin_kmh`` or a higher
-``standstill_speed_mps`` or ``advisory_tolerance_kpa``) that loosens it is refused unless the
-vehicle stands still: a fresh speed below ``standstill_speed_mps`` (an unknown or stale
-speed is not standstill). Accepted limit changes are logged with old and new values
-(:meth:`PlannerLoop.configure`) and the last of each kind is on /diagnostics.
+safety limit (``core.mobility.compare_limits``; plus the guards of its inputs, :data:`GUARDS`:
+a lower ``speed_margin_kmh``, ``max_speed_mps`` or ``max_load_n``, a higher
+``standstill_speed_mps``, ``advisory_tolerance_kpa`` or ``speed_timeout_s``) that loosens it
+is refused unless the vehicle stands still: a fresh speed below ``standstill_speed_mps`` (an
+unknown or stale speed is not standstill). Accepted limit changes are logged with old and
+new values (:meth:`PlannerLoop.configure`) and the last of each kind is on /diagnostics.
 """
 
 from collections import deque
@@ -85,18 +87,19 @@ def validate(values):
     return None
 
 
+#: The guards besides the limits: parameter -> +1 when raising it tightens, -1 when lowering
+#: it does. A lower speed margin applies the speed table at a lower speed; a higher
+#: standstill threshold or advisory tolerance lets more pass; a lower max_speed_mps or
+#: max_load_n refuses real speeds or loads, so the last good (lower) one is kept and p_min
+#: with it; a longer speed_timeout_s trusts an old speed longer before the fastest setting.
+GUARDS = {'speed_margin_kmh': +1, 'standstill_speed_mps': -1, 'advisory_tolerance_kpa': -1,
+          'max_speed_mps': +1, 'speed_timeout_s': -1, 'max_load_n': +1}
+
+
 def guarded_changes(old, new):
-    """The guards besides the limits, as LimitChange: a lower speed margin, a higher
-    standstill threshold or a higher advisory tolerance loosens."""
-    out = []
-    if new['speed_margin_kmh'] != old['speed_margin_kmh']:
-        out.append(LimitChange('speed_margin_kmh', old['speed_margin_kmh'],
-                               new['speed_margin_kmh'],
-                               new['speed_margin_kmh'] >= old['speed_margin_kmh']))
-    for name in ('standstill_speed_mps', 'advisory_tolerance_kpa'):
-        if new[name] != old[name]:
-            out.append(LimitChange(name, old[name], new[name], new[name] <= old[name]))
-    return out
+    """The changes of :data:`GUARDS` as LimitChange."""
+    return [LimitChange(name, old[name], new[name], (new[name] - old[name]) * sign >= 0.0)
+            for name, sign in GUARDS.items() if new[name] != old[name]]
 
 
 class PlannerLoop:

@@ -60,26 +60,28 @@ SCHEMA = [
     Param('decision_period_s', 0.1, 'Period of the decision and of command/tyre_pressure '
           '(node clock)', 's', 1e-3, 10.0, read_only=True),
     # -- inputs --------------------------------------------------------------------------
-    Param('max_speed_mps', 60.0, 'Measured speeds above this are out of range', 'm/s', 0.1,
-          1000.0),
+    Param('max_speed_mps', 60.0, 'Measured speeds above this are out of range (refused: the '
+          'last good speed is kept; lowering it is a loosening)', 'm/s', 0.1, 1000.0),
     Param('speed_timeout_s', 0.5, 'An older speed is stale: the decision then assumes the '
-          'fastest setting of the table', 's', 1e-3, 60.0),
+          'fastest setting of the table (raising it is a loosening)', 's', 1e-3, 60.0),
     Param('load_timeout_s', 1.0, 'Older loads and tyre pressures are stale (loads: the last '
           'one is used; pressures: refused)', 's', 1e-3, 60.0),
     Param('soil_timeout_s', 30.0, 'An older Bekker estimate is reported stale on '
           '/diagnostics (it is still used)', 's', 0.01, 3600.0),
-    Param('max_load_n', 1.0e6, 'Loads above this are out of range', 'N', 1.0, 1e7),
+    Param('max_load_n', 1.0e6, 'Loads above this are out of range (refused: the last good '
+          'load, which scales p_min, is kept; lowering it is a loosening)', 'N', 1.0, 1e7),
     Param('frame_id', 'wheel', 'header.frame_id of the outputs', read_only=True),
     Param('diagnostics_period_s', 1.0, 'Period of /diagnostics (wall clock)', 's', 0.05,
           60.0, read_only=True),
 ]
 
-#: The parameters whose change is compared by core.mobility.compare_limits (or, for the two
-#: scalars, by the planner loop): safety limits.
+#: The parameters whose change is compared by core.mobility.compare_limits (or, for the
+#: scalars that guard the limits' inputs, by the planner loop, ``loop.planner.GUARDS``): a
+#: change that loosens one is accepted only at standstill.
 LIMIT_PARAMS = ('speed_table_names', 'speed_table_pressures_kpa',
                 'speed_table_max_speeds_kmh', 'max_deflection_ratio', 'max_soil_stress_kpa',
                 'ctis_min_kpa', 'ctis_max_kpa', 'speed_margin_kmh', 'standstill_speed_mps',
-                'advisory_tolerance_kpa')
+                'advisory_tolerance_kpa', 'max_speed_mps', 'speed_timeout_s', 'max_load_n')
 
 
 def build_speed_table(v):
