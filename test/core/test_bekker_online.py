@@ -61,8 +61,9 @@ def test_a_firmer_soil_restarts_the_fit_after_its_run():
 
 #: The ringing of the sinkage after the demo drive's terrain change onto paper_dense_sand
 #: (measured offline, test/loop/test_planner_drive.py): about 8.7 Hz, 4 mm at first, decaying
-#: with a time constant of about 0.2 s, about a steady 5.9 mm.
-RING_HZ, RING_M, RING_TAU_S, RING_MEAN_M = 8.7, 4e-3, 0.2, 5.9e-3
+#: with a time constant of about 0.27 s (4.0, 1.7, 1.1 and 0.7 mm at its peaks 0, 0.23, 0.35
+#: and 0.47 s after the first), about a steady 5.9 mm.
+RING_HZ, RING_M, RING_TAU_S, RING_MEAN_M = 8.7, 4e-3, 0.27, 5.9e-3
 
 
 def ringing(t_s):
@@ -76,9 +77,9 @@ def ringing(t_s):
 @pytest.mark.parametrize('settle_s', [0.0, SteadyRule().settle_s])
 def test_a_restarted_fit_settles_before_it_samples_the_ringing(settle_s):
     """After a restart the estimator offers every 5 ms stamp while none is taken; the rate
-    rule alone takes the turning points of the ringing (its farthest sinkage: 5.9 % off the
-    steady one on average in the first second, the first one 29 %), the default settling
-    none of it (within 0.5 %: 4 mm decayed for 1 s)."""
+    rule alone takes the turning points of the ringing (its farthest sinkage: on average
+    more than 5 % off the steady one in the first second, the first one more than 20 %),
+    the default settling only its tail (within 2 %: 4 mm decayed for 1 s)."""
     online = BekkerOnline(NOMINAL, FEDA, SteadyRule(settle_s=settle_s))
     online.reset()
     taken = []
@@ -92,9 +93,9 @@ def test_a_restarted_fit_settles_before_it_samples_the_ringing(settle_s):
             taken.append((t_s, z))
     first = [abs(z / RING_MEAN_M - 1.0) for t_s, z in taken if t_s < 1.0 + settle_s]
     if settle_s == 0.0:
-        assert np.mean(first) > 0.05 and max(first) > 0.25
+        assert np.mean(first) > 0.05 and max(first) > 0.2
     else:
-        assert min(t for t, _ in taken) >= settle_s and max(first) < 0.005
+        assert min(t for t, _ in taken) >= settle_s and max(first) < 0.02
 
 
 @pytest.mark.parametrize('name', soft_soils())

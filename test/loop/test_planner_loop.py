@@ -384,24 +384,40 @@ def test_bad_soil_estimates_and_loads_are_counted_and_ignored():
     assert outputs(loop.decide(now))[0].setpoint_kpa == held
 
 
-def test_a_k_flagged_invalid_drops_the_soil_and_holds_the_tyre_within_the_limits():
+def test_a_k_flagged_invalid_drops_the_soil_and_holds_the_setpoint_within_the_limits():
     """The estimator flags k invalid after it restarts its fit on a new soil: the k held
-    describes the soil left behind, so the planner holds the measured pressure (clamped into
-    the limits of the speed), as before any estimate, until a valid k arrives."""
+    describes the soil left behind, so the planner holds its setpoint (clamped into the
+    limits of the speed) until a valid k arrives; not the tyre's pressure, which lags a
+    deflation by the CTIS's 5 s (holding it would command the tyre back up)."""
     loop = make_loop()
     give_soil(loop, LIBRARY['dry_sand_lll'])
     drive = Drive(loop, ctis=Ctis(), speed_kmh=30.0)
     drive.run(10.0)                                 # deflating from 276 towards 144.4 kPa
-    measured = drive.pressure
-    assert 150.0 < measured < 270.0
+    setpoint, measured = drive.log[-1][2], drive.pressure
+    assert 150.0 < setpoint < measured - 20.0
     loop.bekker_k(1e6, 1.0, False, drive.now)
     assert loop.rejections['bekker_k_flagged_invalid'] == 1 and loop.soil is None
-    out = drive.tick()
-    assert out.binding == 'no_estimate' and out.prediction['soil_estimated'] == 0.0
-    assert out.setpoint_kpa == pytest.approx(measured, abs=1e-9)
-    assert 'no soil estimate' in loop.status(drive.now).message
+    for _ in range(5):
+        out = drive.tick()
+        assert out.binding == 'no_estimate' and out.prediction['soil_estimated'] == 0.0
+        assert out.setpoint_kpa == setpoint
+    assert 'soil estimate dropped' in loop.status(drive.now).message
+    drive.speed_kmh = 60.0                          # the limits still apply at once
+    assert drive.tick().setpoint_kpa == pytest.approx(276.0, abs=1e-6)
+    drive.speed_kmh = 30.0
     give_soil(loop, LIBRARY['dry_sand_lll'], drive.now)      # the new fit's first valid k
+    assert not loop.soil_dropped
     assert drive.run(40.0).setpoint_kpa == pytest.approx(144.369230769, abs=1e-6)
+
+
+def test_an_invalid_k_before_any_estimate_holds_the_tyre():
+    """The estimator's first fit publishes k flagged invalid until bekker_min_samples: with
+    no estimate dropped, the hold is the tyre's measured pressure, as without any."""
+    loop = make_loop()
+    drive = Drive(loop, pressure_kpa=200.0, speed_kmh=30.0)
+    loop.bekker_k(1e6, 1.0, False, 0)
+    assert not loop.soil_dropped
+    assert drive.tick().setpoint_kpa == 200.0
 
 
 def test_a_decision_without_admissible_pressure_holds_the_last_setpoint():

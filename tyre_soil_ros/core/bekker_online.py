@@ -35,12 +35,13 @@ masses swing about the new equilibrium. The rate rule cannot see it, because it 
 only when a sample falls due, and the first stamp with a small rate is a turning point of the
 swing, its farthest sinkage. Measured offline on the demo's drive (the terrain change from
 loose sand to ``paper_dense_sand`` at 52 s, ``test/loop/test_planner_drive.py``): the
-sinkage rings at about 8.7 Hz, 3 mm at first and 0.3 mm after 0.4 s; the samples taken were
-its peaks and troughs (9.7 mm and 5.3-6.3 mm around a steady 5.9 mm), and they moved the
-fitted n from 0.80 to 0.94. So a restarted fit takes no sample for ``settle_s`` from its
-first stamp that passes the rules above (1 s [assumption: the ringing measured there is down to
-about 0.1 mm, under 2 % of the sinkage, 0.8 s after the change]; skipped as ``settling``),
-and the run that restarts the fit is dropped with it (it was taken in the same transient).
+sinkage rings at about 8.7 Hz, 4 mm at first, decaying with a time constant of about 0.27 s;
+the samples taken were its peaks and troughs (9.7 mm and 5.3-6.3 mm around a steady 5.9 mm),
+and they moved the fitted n from 0.80 to 0.94. So a restarted fit takes no sample for
+``settle_s`` from its first stamp that passes the rules above (1 s [assumption: the ringing
+measured there is down to about 0.1 mm, under 2 % of the sinkage, by then]; skipped as
+``settling``), and the run that restarts the fit is dropped with it (it was taken in the
+same transient).
 
 n is the nominal profile's until the pressures sampled span
 ``SoilFitConfig.min_pressure_span_kpa`` (30 kPa), then the fit's posterior with the

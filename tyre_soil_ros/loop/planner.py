@@ -7,10 +7,10 @@ speed advisory) and :class:`~tyre_soil_ros.loop.controller.Event` (a line to log
 
 The decision (:meth:`PlannerLoop.decide`, on the node's timer): the target is
 ``core.mobility.optimise`` of the estimated soil (Bekker k, n), the load and the decision
-speed; before any soil estimate, and after a k flagged invalid (the estimator's fit restarted
-on a new soil), it is the tyre's measured pressure, clamped into the limits of the speed
-(``core.mobility.admissible_interval``). The decision speed is the measured one
-plus ``speed_margin_kmh`` (capped at the table's fastest setting); missing or stale
+speed; before any soil estimate it is the tyre's measured pressure, and after a k flagged
+invalid (the estimator's fit restarted on a new soil) the last setpoint, either clamped into
+the limits of the speed (``core.mobility.admissible_interval``). The decision speed is the
+measured one plus ``speed_margin_kmh`` (capped at the table's fastest setting); missing or stale
 (``speed_timeout_s``) it is the fastest setting (the conservative answer: highest p_min).
 The setpoint moves towards the target at ``pressure_rate_kpa_per_s``
 (:class:`~tyre_soil_ros.core.pid.RateLimiter`, as the controller's), but never outside the
@@ -119,6 +119,7 @@ class PlannerLoop:
         self.pressure_kpa = None                # measured
         self._pressure_ns = None
         self.bekker = {'k': None, 'n': None}    # (value, sigma, flag)
+        self.soil_dropped = False               # a k flagged invalid dropped the estimate
         self._soil_ns = None
         self.sinkage_m = math.nan               # estimate/sinkage, for the prediction check
         self.limiter = None                     # the setpoint; made at the first pressure
@@ -257,15 +258,17 @@ class PlannerLoop:
         """estimate/bekker_k: k (N/m^(n+2)), its std, validity. A k flagged invalid drops the
         soil estimate (counted): its producer has restarted its fit on a new soil (too few
         samples yet), so the k held describes the soil the wheel has left, and the planner
-        holds the measured pressure within the limits until a valid k arrives."""
+        holds its setpoint within the limits until a valid k arrives."""
         if not valid:
             self._reject('bekker_k_flagged_invalid', 'Bekker k flagged invalid by its producer '
                                                      '(a new fit): soil estimate dropped')
+            self.soil_dropped = self.soil_dropped or self.bekker['k'] is not None
             self.bekker['k'] = None
         elif not 0.0 < k <= 1e10:
             self._reject('bekker_k_out_of_range', f'Bekker k = {k:g} outside (0, 1e10]')
         else:
             self.bekker['k'] = (float(k), float(sigma), True)
+            self.soil_dropped = False
             self._soil_ns = now_ns
         return []
 
@@ -313,9 +316,13 @@ class PlannerLoop:
         try:
             lo, lo_name, hi, _ = admissible_interval(self.model, self.load_n, v_kmh)
             if soil is None:
-                target = min(max(self.pressure_kpa, lo), hi)
+                # The hold: the tyre's pressure, or after a dropped estimate the setpoint
+                # (a deflation under way stops where it is commanded, it does not restart
+                # from the tyre's lagging pressure); inside the limits either way.
+                held = self.limiter.value if self.soil_dropped else self.pressure_kpa
+                target = min(max(held, lo), hi)
                 decision = None
-                binding = lo_name if target > self.pressure_kpa else 'no_estimate'
+                binding = lo_name if target > held else 'no_estimate'
             else:
                 decision = optimise(soil, self.load_n, v_kmh, self.pressure_kpa, self.model)
                 target = decision.optimal_pressure_kpa
@@ -329,7 +336,7 @@ class PlannerLoop:
             self.decision = None
             return actions + [self._output(now_ns, False)]
         if decision is None:
-            self.limiter.value = target               # the hold follows the tyre
+            self.limiter.value = target               # the hold, at once
         setpoint = self.limiter.update(target, dt)
         if not lo <= setpoint <= hi:                  # a limit applies at once: never below
             self.limiter.value = setpoint = min(max(setpoint, lo), hi)   # p_min(v)
@@ -384,7 +391,10 @@ class PlannerLoop:
             problems.append('speed missing or stale: limits applied at the fastest setting')
         if self.load_stale(now_ns):
             problems.append(f'load stale or missing: deciding with {self.load_n:.0f} N')
-        if self.soil is None:
+        if self.soil is None and self.soil_dropped:
+            problems.append('soil estimate dropped (a k flagged invalid: a new fit): '
+                            'holding the setpoint')
+        elif self.soil is None:
             problems.append('no soil estimate yet: holding the measured pressure')
         elif now_ns - self._soil_ns > self.values['soil_timeout_s'] * NS:
             problems.append('soil estimate stale (still used)')
