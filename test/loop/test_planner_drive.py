@@ -27,7 +27,8 @@ kPa; (2) the first samples after the terrain change were turning points of the w
 ringing on the new soil and biased that n from 0.80 to 0.94 (without them: 0.80 +- 0.095,
 optimum 152.0 kPa; with them but used: 170.1 kPa). Now (``core/soil_fit.py``: n is the
 posterior with the library's prior beyond the pressure span; ``core/bekker_online.py``: a
-restarted fit settles 1 s): 153.2 kPa at seed 1, 145.6 kPa at seed 2.
+restarted fit settles 1 s): 151.4-155.5 kPa over the last 5 s at seed 1 (n 0.794 +- 0.147),
+145.0 kPa at the end at seed 2 (n 0.744 +- 0.130).
 """
 
 import math

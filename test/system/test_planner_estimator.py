@@ -22,11 +22,12 @@ the true optimum is interior, 150.6 kPa, and the interval is about 138.9-172.1 k
 sinkage at the measured pressure within 10 % of the plant's true sinkage (the statement
 itself, at the one pressure where the plant can be read).
 
-Measured (one run, load average 14): steady at 33.4 s of simulated time, the setpoint
-153.9 kPa against the true 150.6 kPa (+2.1 %), the estimate n = 0.823 (true 0.79, stated
-sigma 0.038), k 17 % high, the predicted sinkage at the measured pressure equal to the
-plant's to 0.01 mm. With n held at the nominal until identified (the fit before its prior):
-144.1, 146.2 and 151.6 kPa in three runs, steady at 39-72 s.
+Measured (two runs, load average 12-14): steady at 33.4 and 35.0 s of simulated time, the
+setpoint 153.9 kPa both times against the true 150.6 kPa (+2.1 %), the estimate n = 0.823
+and 0.821 (true 0.79, stated sigma 0.038 and 0.035), k 17 % and 16 % high, the predicted
+sinkage at the measured pressure within 0.3 % of the plant's. With n held at the nominal
+until identified (the fit without its prior): 144.1, 146.2 and 151.6 kPa in three runs,
+steady at 39-72 s.
 
 Time: the planner deflates from 276 kPa at 10 kPa/s and the CTIS lags by 5 s; the estimator's
 n leaves the nominal once its samples span 30 kPa and moves with each sample (the fit's
