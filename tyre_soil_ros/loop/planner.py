@@ -97,9 +97,11 @@ GUARDS = {'speed_margin_kmh': +1, 'standstill_speed_mps': -1, 'advisory_toleranc
 
 
 def guarded_changes(old, new):
-    """The changes of :data:`GUARDS` as LimitChange."""
+    """The changes of :data:`GUARDS` as LimitChange (those of the parameters both value sets
+    have: the vehicle planner's lack the input bounds)."""
     return [LimitChange(name, old[name], new[name], (new[name] - old[name]) * sign >= 0.0)
-            for name, sign in GUARDS.items() if new[name] != old[name]]
+            for name, sign in GUARDS.items()
+            if name in old and name in new and new[name] != old[name]]
 
 
 class PlannerLoop:

@@ -76,12 +76,12 @@ SCHEMA = [
 ]
 
 #: The parameters whose change is compared by core.mobility.compare_limits (or, for the
-#: scalars that guard the limits' inputs, by the planner loop, ``loop.planner.GUARDS``): a
-#: change that loosens one is accepted only at standstill.
+#: three scalars, by the planner loop): safety limits. The planner loop also guards the
+#: bounds of its speed and load inputs (``loop.planner.GUARDS``).
 LIMIT_PARAMS = ('speed_table_names', 'speed_table_pressures_kpa',
                 'speed_table_max_speeds_kmh', 'max_deflection_ratio', 'max_soil_stress_kpa',
                 'ctis_min_kpa', 'ctis_max_kpa', 'speed_margin_kmh', 'standstill_speed_mps',
-                'advisory_tolerance_kpa', 'max_speed_mps', 'speed_timeout_s', 'max_load_n')
+                'advisory_tolerance_kpa')
 
 
 def build_speed_table(v):
