@@ -7,9 +7,10 @@ speed advisory) and :class:`~tyre_soil_ros.loop.controller.Event` (a line to log
 
 The decision (:meth:`PlannerLoop.decide`, on the node's timer): the target is
 ``core.mobility.optimise`` of the estimated soil (Bekker k, n), the load and the decision
-speed; before any soil estimate it is the tyre's measured pressure, clamped into the limits
-of the speed (``core.mobility.admissible_interval``). The decision speed is the measured one
-plus ``speed_margin_kmh`` (capped at the table's fastest setting); missing or stale
+speed; before any soil estimate it is the tyre's measured pressure, and after a k flagged
+invalid (the estimator's fit restarted on a new soil) the last setpoint, either clamped into
+the limits of the speed (``core.mobility.admissible_interval``). The decision speed is the
+measured one plus ``speed_margin_kmh`` (capped at the table's fastest setting); missing or stale
 (``speed_timeout_s``) it is the fastest setting (the conservative answer: highest p_min).
 The setpoint moves towards the target at ``pressure_rate_kpa_per_s``
 (:class:`~tyre_soil_ros.core.pid.RateLimiter`, as the controller's), but never outside the
@@ -19,11 +20,12 @@ fails (no admissible pressure at this load and speed, a non-positive load) holds
 setpoint and is counted. No command is output until the tyre's pressure has been measured.
 
 Parameters: :meth:`PlannerLoop.check_parameters` is the node's validator. A change of a
-safety limit (``core.mobility.compare_limits``; plus a lower ``speed_margin_kmh`` or a higher
-``standstill_speed_mps`` or ``advisory_tolerance_kpa``) that loosens it is refused unless the
-vehicle stands still: a fresh speed below ``standstill_speed_mps`` (an unknown or stale
-speed is not standstill). Accepted limit changes are logged with old and new values
-(:meth:`PlannerLoop.configure`) and the last of each kind is on /diagnostics.
+safety limit (``core.mobility.compare_limits``; plus the guards of its inputs, :data:`GUARDS`:
+a lower ``speed_margin_kmh``, ``max_speed_mps`` or ``max_load_n``, a higher
+``standstill_speed_mps``, ``advisory_tolerance_kpa`` or ``speed_timeout_s``) that loosens it
+is refused unless the vehicle stands still: a fresh speed below ``standstill_speed_mps`` (an
+unknown or stale speed is not standstill). Accepted limit changes are logged with old and
+new values (:meth:`PlannerLoop.configure`) and the last of each kind is on /diagnostics.
 """
 
 from dataclasses import dataclass
@@ -85,18 +87,21 @@ def validate(values):
     return None
 
 
+#: The guards besides the limits: parameter -> +1 when raising it tightens, -1 when lowering
+#: it does. A lower speed margin applies the speed table at a lower speed; a higher
+#: standstill threshold or advisory tolerance lets more pass; a lower max_speed_mps or
+#: max_load_n refuses real speeds or loads, so the last good (lower) one is kept and p_min
+#: with it; a longer speed_timeout_s trusts an old speed longer before the fastest setting.
+GUARDS = {'speed_margin_kmh': +1, 'standstill_speed_mps': -1, 'advisory_tolerance_kpa': -1,
+          'max_speed_mps': +1, 'speed_timeout_s': -1, 'max_load_n': +1}
+
+
 def guarded_changes(old, new):
-    """The guards besides the limits, as LimitChange: a lower speed margin, a higher
-    standstill threshold or a higher advisory tolerance loosens."""
-    out = []
-    if new['speed_margin_kmh'] != old['speed_margin_kmh']:
-        out.append(LimitChange('speed_margin_kmh', old['speed_margin_kmh'],
-                               new['speed_margin_kmh'],
-                               new['speed_margin_kmh'] >= old['speed_margin_kmh']))
-    for name in ('standstill_speed_mps', 'advisory_tolerance_kpa'):
-        if new[name] != old[name]:
-            out.append(LimitChange(name, old[name], new[name], new[name] <= old[name]))
-    return out
+    """The changes of :data:`GUARDS` as LimitChange (those of the parameters both value sets
+    have: the vehicle planner's lack the input bounds)."""
+    return [LimitChange(name, old[name], new[name], (new[name] - old[name]) * sign >= 0.0)
+            for name, sign in GUARDS.items()
+            if name in old and name in new and new[name] != old[name]]
 
 
 class PlannerLoop(LimitGuard):
@@ -116,6 +121,7 @@ class PlannerLoop(LimitGuard):
         self.pressure_kpa = None                # measured
         self._pressure_ns = None
         self.bekker = {'k': None, 'n': None}    # (value, sigma, flag)
+        self.soil_dropped = False               # a k flagged invalid dropped the estimate
         self._soil_ns = None
         self.sinkage_m = math.nan               # estimate/sinkage, for the prediction check
         self.limiter = None                     # the setpoint; made at the first pressure
@@ -211,13 +217,20 @@ class PlannerLoop(LimitGuard):
         return []
 
     def bekker_k(self, k, sigma, valid, now_ns):
-        """estimate/bekker_k: k (N/m^(n+2)), its std, validity."""
+        """estimate/bekker_k: k (N/m^(n+2)), its std, validity. A k flagged invalid drops the
+        soil estimate (counted): its producer has restarted its fit on a new soil (too few
+        samples yet), so the k held describes the soil the wheel has left, and the planner
+        holds its setpoint within the limits until a valid k arrives."""
         if not valid:
-            self._reject('bekker_k_flagged_invalid', 'Bekker k flagged invalid by its producer')
+            self._reject('bekker_k_flagged_invalid', 'Bekker k flagged invalid by its producer '
+                                                     '(a new fit): soil estimate dropped')
+            self.soil_dropped = self.soil_dropped or self.bekker['k'] is not None
+            self.bekker['k'] = None
         elif not 0.0 < k <= 1e10:
             self._reject('bekker_k_out_of_range', f'Bekker k = {k:g} outside (0, 1e10]')
         else:
             self.bekker['k'] = (float(k), float(sigma), True)
+            self.soil_dropped = False
             self._soil_ns = now_ns
         return []
 
@@ -265,9 +278,13 @@ class PlannerLoop(LimitGuard):
         try:
             lo, lo_name, hi, _ = admissible_interval(self.model, self.load_n, v_kmh)
             if soil is None:
-                target = min(max(self.pressure_kpa, lo), hi)
+                # The hold: the tyre's pressure, or after a dropped estimate the setpoint
+                # (a deflation under way stops where it is commanded, it does not restart
+                # from the tyre's lagging pressure); inside the limits either way.
+                held = self.limiter.value if self.soil_dropped else self.pressure_kpa
+                target = min(max(held, lo), hi)
                 decision = None
-                binding = lo_name if target > self.pressure_kpa else 'no_estimate'
+                binding = lo_name if target > held else 'no_estimate'
             else:
                 decision = optimise(soil, self.load_n, v_kmh, self.pressure_kpa, self.model)
                 target = decision.optimal_pressure_kpa
@@ -281,7 +298,7 @@ class PlannerLoop(LimitGuard):
             self.decision = None
             return actions + [self._output(now_ns, False)]
         if decision is None:
-            self.limiter.value = target               # the hold follows the tyre
+            self.limiter.value = target               # the hold, at once
         setpoint = self.limiter.update(target, dt)
         if not lo <= setpoint <= hi:                  # a limit applies at once: never below
             self.limiter.value = setpoint = min(max(setpoint, lo), hi)   # p_min(v)
@@ -336,7 +353,10 @@ class PlannerLoop(LimitGuard):
             problems.append('speed missing or stale: limits applied at the fastest setting')
         if self.load_stale(now_ns):
             problems.append(f'load stale or missing: deciding with {self.load_n:.0f} N')
-        if self.soil is None:
+        if self.soil is None and self.soil_dropped:
+            problems.append('soil estimate dropped (a k flagged invalid: a new fit): '
+                            'holding the setpoint')
+        elif self.soil is None:
             problems.append('no soil estimate yet: holding the measured pressure')
         elif now_ns - self._soil_ns > self.values['soil_timeout_s'] * NS:
             problems.append('soil estimate stale (still used)')
