@@ -13,6 +13,8 @@ unexpected lengths or names, a non-finite value), which the caller then deserial
 reason.
 """
 
+import copy
+import functools
 import math
 import struct
 
@@ -20,7 +22,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped, Vector3Stamped, WrenchStamped
 import numpy as np
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import FluidPressure, JointState
 
 from .core.stamps import stamp_problem
@@ -131,6 +133,72 @@ def cdr_force(data):
     except struct.error:
         return None
     return (stamp, wrench[2]) if all(map(math.isfinite, wrench)) else None
+
+
+class CdrPacker:
+    """The serialized form of one message shape, refilled per publication: the estimator's
+    and the controller's measurement-rate outputs are published raw (``Publisher.publish``
+    takes bytes), half the cost of a built message (``bench/message_cost.py``).
+
+    ``prototype`` is a message as it will be published (frame, names and array lengths
+    fixed); ``slots`` name its float64 fields and arrays that change (``'vector.x'``,
+    ``'position'``), in the order :meth:`pack` takes their values. The constant bytes are
+    rclpy's own serialization of the prototype; the offsets of the stamp and of each slot
+    are found by serializing it with marker values, so no CDR layout is assumed.
+    """
+
+    _STAMP = struct.Struct('<iI')
+    _MARK_SEC, _MARK_NANOSEC = 0x5A5A1234, 0x1234ABCD
+
+    def __init__(self, prototype, slots):
+        msg = copy.deepcopy(prototype)
+        marks = []
+        for slot in slots:
+            *path, leaf = slot.split('.')
+            owner = functools.reduce(getattr, path, msg)
+            current = getattr(owner, leaf)
+            if isinstance(current, float):
+                setattr(owner, leaf, self._mark(len(marks)))
+                marks.append(1)
+            else:
+                if isinstance(current, str) or not all(isinstance(v, float) for v in current):
+                    raise ValueError(f'CdrPacker: {slot} is not a float64 field or array')
+                n = len(current)
+                setattr(owner, leaf, [self._mark(len(marks) + k) for k in range(n)])
+                marks.extend([1] * n)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = self._MARK_SEC, self._MARK_NANOSEC
+        data = serialize_message(msg)
+        self._stamp_at = self._find(data, self._STAMP.pack(self._MARK_SEC, self._MARK_NANOSEC))
+        offsets = [self._find(data, _F64.pack(self._mark(k))) for k in range(len(marks))]
+        # Contiguous doubles are written with one struct each.
+        self._runs = []
+        start = 0
+        for k in range(1, len(offsets) + 1):
+            if k == len(offsets) or offsets[k] != offsets[k - 1] + 8:
+                self._runs.append((struct.Struct(f'<{k - start}d'), offsets[start], start, k))
+                start = k
+        self._buf = bytearray(serialize_message(prototype))
+        self.size = len(offsets)
+
+    @staticmethod
+    def _mark(k):
+        return -1.2345678901234567e-301 * (k + 1)
+
+    @staticmethod
+    def _find(data, pattern):
+        at = data.find(pattern)
+        if at < 0 or data.find(pattern, at + 1) >= 0:
+            raise ValueError('CdrPacker: a marker is not found exactly once')
+        return at
+
+    def pack(self, stamp_ns, values):
+        """The serialized message stamped ``stamp_ns`` with the slots' ``values`` (floats, in
+        slot order, arrays flattened)."""
+        buf = self._buf
+        self._STAMP.pack_into(buf, self._stamp_at, *divmod(stamp_ns, 1_000_000_000))
+        for packer, offset, start, end in self._runs:
+            packer.pack_into(buf, offset, *values[start:end])
+        return bytes(buf)
 
 
 # -- scalars with uncertainty (Vector3Stamped: x value, y sigma) ----------------------------

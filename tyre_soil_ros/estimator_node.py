@@ -51,16 +51,23 @@ class EstimatorNode(Node):
             ('stiffness', itf.ESTIMATE_STIFFNESS), ('state', itf.ESTIMATE_STATE),
             ('innovation', itf.ESTIMATE_INNOVATION), ('bekker_k', itf.ESTIMATE_BEKKER_K),
             ('bekker_n', itf.ESTIMATE_BEKKER_N), ('diagnostics', itf.DIAGNOSTICS))}
-        # The published messages, built once and refilled per stamp (a message's construction
-        # costs more than its publication; rclpy serialises at publish(), so reuse is safe).
-        self._msg = {name: conv.make_scalar(conv.ns_to_stamp(0), self._frame, 0.0)
-                     for name in ('sinkage', 'deflection', 'stiffness')}
-        self._msg['state'] = conv.make_joint_state(conv.ns_to_stamp(0), itf.MASS_NAMES,
-                                                   [0.0] * 3, [0.0] * 3)
-        self._msg['innovation'] = conv.make_joint_state(
-            conv.ns_to_stamp(0), ['wheel', 'tyre_deflection'], [0.0] * 2, [0.0] * 2)
-        for msg in self._msg.values():
+        # The estimates go out serialized (raw): each topic's bytes refilled per stamp
+        # (conversions.CdrPacker), half the cost of a built message's publication.
+        scalar = conv.make_scalar(conv.ns_to_stamp(0), self._frame, 0.0)
+        state = conv.make_joint_state(conv.ns_to_stamp(0), itf.MASS_NAMES, [0.0] * 3,
+                                      [0.0] * 3)
+        innovation = conv.make_joint_state(conv.ns_to_stamp(0), ['wheel', 'tyre_deflection'],
+                                           [0.0] * 2, [0.0] * 2)
+        for msg in (state, innovation):
             msg.header.frame_id = self._frame
+        vector = ('vector.x', 'vector.y', 'vector.z')
+        self._cdr = {name: conv.CdrPacker(scalar, vector)
+                     for name in ('sinkage', 'deflection', 'stiffness')}
+        self._cdr['state'] = conv.CdrPacker(state, ('position', 'velocity'))
+        self._cdr['innovation'] = conv.CdrPacker(innovation,
+                                                 ('position', 'velocity', 'effort'))
+        self._outputs = [(self._pub[name].publish, self._cdr[name].pack) for name in (
+            'sinkage', 'deflection', 'stiffness', 'state', 'innovation')]
         front = self.front
         # The measurement-rate streams arrive serialized (raw): read from their bytes
         # (conversions.cdr_*), half the cost of a built message (doc/benchmarks.md).
@@ -190,29 +197,16 @@ class EstimatorNode(Node):
         """Publish the estimates of one stamp (an Output of the front end; None: nothing)."""
         if out is None:
             return
-        e, m = out.estimate, self._msg
-        sec, nanosec = divmod(out.stamp_ns, 1_000_000_000)
-        for name, value, sigma, valid in (
-                ('sinkage', e.sinkage_m, e.sinkage_sigma_m, out.valid),
-                ('deflection', e.deflection_m, e.deflection_sigma_m, out.valid),
-                ('stiffness', e.stiffness_n_per_m, e.stiffness_sigma_n_per_m,
-                 out.stiffness_valid)):
-            msg = m[name]
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-            vec = msg.vector
-            vec.x, vec.y, vec.z = float(value), float(sigma), 1.0 if valid else 0.0
-            self._pub[name].publish(msg)
-        state = e.state.tolist()
-        msg = m['state']
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.position, msg.velocity = state[:3], state[3:]
-        self._pub['state'].publish(msg)
-        msg = m['innovation']
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.position = list(out.innovation_position)
-        msg.velocity = list(out.innovation_velocity)
-        msg.effort = list(out.nis)
-        self._pub['innovation'].publish(msg)
+        t, e = out.stamp_ns, out.estimate
+        flag = 1.0 if out.valid else 0.0
+        values = ((e.sinkage_m, e.sinkage_sigma_m, flag),
+                  (e.deflection_m, e.deflection_sigma_m, flag),
+                  (e.stiffness_n_per_m, e.stiffness_sigma_n_per_m,
+                   1.0 if out.stiffness_valid else 0.0),
+                  e.state.tolist(),
+                  out.innovation_position + out.innovation_velocity + out.nis)
+        for (publish, pack), v in zip(self._outputs, values):
+            publish(pack(t, v))
 
     def diagnostic_status(self):
         """The estimator's DiagnosticStatus (values from the front end)."""

@@ -2,17 +2,20 @@
 
 The executor is each node's read-only ``executor`` parameter:
 
-* ``events`` (default): ``rclpy.experimental.EventsExecutor`` driven by ``spin_once`` (its
-  ``spin()`` busy-hangs with the PyPI Jazzy wheels). Measured by ``bench/bench_ros_loop.py``
-  and ``bench/pingpong.py`` on this 2-core machine: the lowest median round trip (0.44 against
-  0.75 ms for SingleThreaded), about half the CPU, and the highest simulator step rate at
-  1 kHz (doc/benchmarks.md).
+* ``events`` (default): ``rclpy.experimental.EventsExecutor`` (its ``spin()`` busy-hangs
+  with the PyPI Jazzy wheels), driven by ``spin_until_future_complete`` on a future that
+  never completes, 0.1 s at a time: the executor's C++ loop then dispatches every event of
+  that time itself, where ``spin_once`` returns to Python (and asks ``Context.ok()``) after
+  each one, a few microseconds per message (``bench/message_cost.py``). Measured by
+  ``bench/bench_ros_loop.py`` and ``bench/pingpong.py`` on this 2-core machine: the lowest
+  median round trip (0.44 against 0.75 ms for SingleThreaded), about half the CPU, and the
+  highest simulator step rate at 1 kHz (doc/benchmarks.md).
 * ``single``: ``SingleThreadedExecutor.spin()``, rclpy's reference executor.
 
 MultiThreaded is not offered: it could not hold a 1 kHz timer here (285-433 Hz).
 
 Signals: rclpy's own handlers are not installed. SIGINT and SIGTERM only set a flag that the
-spin loop checks between callbacks (at least every 0.1 s), so a callback is never interrupted
+spin loop checks at least every 0.1 s (between callbacks), so a callback is never interrupted
 half-way (with rclpy's handlers, a Ctrl-C landing in the simulator's timer callback was logged
 as a FATAL exception and its last publications failed on an invalid context); then the node is
 destroyed and the context shut down in order.
@@ -23,6 +26,7 @@ import signal
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from .loop.actions import Event
 from .schemas.common import EXECUTORS  # noqa: F401 - the executor parameter's choices
@@ -46,8 +50,16 @@ def spin(node, kind, stop=()):
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor(context=node.context)
+        never = Future()
+
+        def spin_a_while():
+            # Every event of the next 0.1 s, dispatched in C++ (returns early at shutdown).
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
     else:
         executor = SingleThreadedExecutor(context=node.context)
+
+        def spin_a_while():
+            executor.spin_once(timeout_sec=0.1)
     executor.add_node(node)
     # The context's shutdown is noted by its own callback, not asked after every event:
     # Context.ok() takes a lock and costs microseconds, at 4 000 events/s a few % of a core.
@@ -57,7 +69,7 @@ def spin(node, kind, stop=()):
     try:
         while not stop and not done and node.context.ok():
             while not stop and not done:
-                executor.spin_once(timeout_sec=0.1)
+                spin_a_while()
     finally:
         executor.shutdown()
 

@@ -60,3 +60,42 @@ def test_wrench_read_from_its_bytes(frame):
     msg.wrench.torque.x = math.nan                  # every component must be finite
     assert conv.cdr_force(serialize_message(msg)) is None
     assert conv.cdr_force(data[:30]) is None
+
+
+@pytest.mark.parametrize('frame', ['', 'a', 'wheel', 'base_link_12'])
+def test_packed_scalar_is_the_message_rclpy_would_serialize(frame):
+    proto = conv.make_scalar(conv.ns_to_stamp(0), frame, 0.0)
+    packer = conv.CdrPacker(proto, ('vector.x', 'vector.y', 'vector.z'))
+    for stamp, values in ((STAMP_NS, (0.0123, 4.5e-4, 1.0)), (1, (-1e300, 0.0, 0.0)),
+                          (STAMP_NS + 1, (math.pi, 2.0, 1.0))):
+        back = conv.deserialize(packer.pack(stamp, values), type(proto))
+        want = conv.make_scalar(conv.ns_to_stamp(stamp), frame, *values[:2], values[2] > 0.5)
+        assert back == want
+        # The same bytes but the alignment padding (rclpy leaves it uninitialised).
+        assert len(packer.pack(stamp, values)) == len(serialize_message(want))
+
+
+@pytest.mark.parametrize('frame', ['', 'abc', 'wheel'])
+@pytest.mark.parametrize('names', [['wheel', 'tyre_deflection'], ['wheel', 'soil', 'subsoil']])
+@pytest.mark.parametrize('slots', [('position', 'velocity'), ('position', 'velocity', 'effort')])
+def test_packed_joint_state_is_the_message_rclpy_would_serialize(frame, names, slots):
+    n = len(names)
+    proto = conv.make_joint_state(conv.ns_to_stamp(0), names, [0.0] * n, [0.0] * n)
+    proto.header.frame_id = frame
+    packer = conv.CdrPacker(proto, slots)
+    assert packer.size == n * len(slots)
+    values = [0.001 * (k + 1) * (-1) ** k for k in range(packer.size)]
+    back = conv.deserialize(packer.pack(STAMP_NS, values), type(proto))
+    want = conv.make_joint_state(conv.ns_to_stamp(STAMP_NS), names, values[:n],
+                                 values[n:2 * n], values[2 * n:] or None)
+    want.header.frame_id = frame
+    assert back == want
+    # Refilled, not appended to: the next stamp's values replace the last.
+    again = conv.deserialize(packer.pack(STAMP_NS + 5, [0.0] * packer.size), type(proto))
+    assert list(again.position) == [0.0] * n and again.header.stamp.nanosec == 456_789_017
+
+
+def test_a_packer_refuses_a_slot_that_is_not_a_float64():
+    proto = conv.make_scalar(conv.ns_to_stamp(0), 'wheel', 0.0)
+    with pytest.raises(ValueError, match='header.frame_id'):
+        conv.CdrPacker(proto, ('header.frame_id',))
