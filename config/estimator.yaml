@@ -40,7 +40,7 @@ estimator:
     invalid_after_s: 0.5                    # s
     max_stamp_age_s: 1.0                    # s
     max_future_s: 0.05                      # s
-    publish_rate_hz: 0.0                    # Hz
+    publish_rate_hz: 200.0                  # Hz
     history_length_s: 0.5                   # s
     lift_off_gap_m: 0.002                   # m
     touch_down_settle_s: 0.3                # s

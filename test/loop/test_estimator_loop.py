@@ -594,6 +594,57 @@ def test_estimates_go_out_at_their_own_rate_and_every_measurement_updates(rig):
     assert front.status().values['decimated'] == front.decimated
 
 
+def feed_1khz(front, clock, soil, n, seed=3):
+    """n stamps of a 1 kHz stream (wheel, deflection, load, force) at the node-clock time of
+    their stamps; returns the outputs."""
+    plant, rng = Plant(PlantConfig(soil=soil)), np.random.default_rng(seed)
+    r, out = rng.normal, []
+    for k in range(n):
+        plant.step(1e-3, F_NOM, 0.0)
+        x, t = plant.x, T0_NS + (k + 1) * MS
+        clock.t_ns = t
+        front.on_load(t, F_NOM + r(0, 50.0))
+        front.on_force('actuator_force', t, 0.0)
+        for sensor, z in (('wheel', [x[0] + r(0, 5e-4), x[3] + r(0, 0.01)]),
+                          ('deflection', [x[0] - x[1] + r(0, 5e-4), x[3] - x[4] + r(0, 0.01)])):
+            o = front.on_position(sensor, t, z)
+            if o is not None:
+                out.append(o)
+    return out
+
+
+def test_by_default_1khz_sensors_give_200hz_estimates_and_every_measurement_updates(profiles):
+    """The default publish_rate_hz (200 Hz) on a 1 kHz stream: every 5th stamp's estimates,
+    5 ms apart; the filter takes every measurement (2 updates per stamp, the same state as
+    with every stamp published); the counters on /diagnostics add up."""
+    soil = profiles['dry_sand_lll']
+    assert DEFAULTS['publish_rate_hz'] == 200.0
+    runs = {}
+    for rate in (DEFAULTS['publish_rate_hz'], 0.0):
+        clock = Clock()
+        front = EstimatorFrontEnd(dict(DEFAULTS, publish_rate_hz=rate), load_library(()),
+                                  clock)
+        runs[rate] = front, feed_1khz(front, clock, soil, 1000)
+    front, out = runs[200.0]
+    every_front, every = runs[0.0]
+    assert len(every) == 999                 # one per stamp after the initialising one
+    stamps = [o.stamp_ns for o in out]
+    assert len(stamps) == 200 and set(np.diff(stamps)) == {5 * MS}
+    assert front.decimated == 999 - 200 and every_front.decimated == 0
+    # Every measurement updated the filter: the same filter as when every stamp goes out.
+    assert front.filter.counters['updates'] == every_front.filter.counters['updates'] == 1998
+    np.testing.assert_array_equal(front.filter.x, every_front.filter.x)
+    by_stamp = {o.stamp_ns: o for o in every}
+    for o in out:                            # a published stamp's estimates are the same
+        assert o.estimate.sinkage_m == by_stamp[o.stamp_ns].estimate.sinkage_m
+        assert o.nis == by_stamp[o.stamp_ns].nis and o.valid
+    values = front.status().values
+    assert values['published'] == 200 and values['decimated'] == 799
+    assert values['wheel_received'] == values['deflection_received'] == 1000
+    assert values['load_received'] == values['actuator_force_received'] == 1000
+    assert values['measurement_period_s'] == pytest.approx(1e-3, rel=1e-6)
+
+
 # -- the lifted phase and the Bekker law ---------------------------------------------------
 def thrown_run(front, clock, soil, seconds=3.0, seed=1):
     """A unilateral-contact plant at its static state under the nominal load, thrown up by

@@ -145,6 +145,7 @@ class EstimatorFrontEnd:
         self.decimated = 0
         self.airborne_measurements = 0
         self._now = clock()         # the node clock at the message being handled
+        self._stamp_limits()
         #: The steady-sinkage Bekker fit (core/bekker_online.py) and why samples were not
         #: taken; the filter's model changes and resets it has seen (a new soil).
         self.bekker = build_bekker(self.values, library)
@@ -162,9 +163,9 @@ class EstimatorFrontEnd:
         self._pressure_stamp = None
         self._last_pos_stamp = None
         self._logged_events = {}
-        # Latest (position, velocity) innovation and NIS per sensor; 0 until the first update
-        # and for a velocity that was not measured (outputs are never non-finite).
-        self._last_innovation = {s: ([0.0, 0.0], 0.0) for s in POSITION_SENSORS}
+        # The latest update result (innovation, NIS) per sensor, None before the first; read
+        # into the outputs only when one is published (_innovations).
+        self._last_innovation = dict.fromkeys(POSITION_SENSORS)
 
     # -- parameters -----------------------------------------------------------------------
     def set(self, changed):
@@ -175,6 +176,7 @@ class EstimatorFrontEnd:
             self._forces['command'].clear()
         if 'history_length_s' in changed:
             self._history.length_ns = int(v['history_length_s'] * NS)
+        self._stamp_limits()
         if 'nominal_profile' in changed:
             self.filter = SoilStiffnessEKF(build_config(v, self.library))
             self.bekker = build_bekker(v, self.library)
@@ -188,16 +190,23 @@ class EstimatorFrontEnd:
             self.filter.set_config(build_config(v, self.library))
         return None
 
+    def _stamp_limits(self):
+        """The stamp check's limits in ns (max_stamp_age_s, max_future_s), once per change."""
+        v = self.values
+        self._max_age_ns = int(v['max_stamp_age_s'] * NS)
+        self._max_future_ns = int(v['max_future_s'] * NS)
+
     # -- inputs ---------------------------------------------------------------------------
     def _accept(self, topic, stamp_ns, error):
         """Count the message; False (and a rejection) for a bad stamp or a malformed message
         (``error``: its reason key)."""
         self.received[topic] += 1
-        v = self.values
         # One clock reading per message (the node clock costs microseconds a call).
-        self._now = self._clock()
-        reason = stamp_problem(stamp_ns, self._now, int(v['max_stamp_age_s'] * NS),
-                               int(v['max_future_s'] * NS)) or error
+        now = self._now = self._clock()
+        if error is None and stamp_ns and stamp_ns - now <= self._max_future_ns and \
+                now - stamp_ns <= self._max_age_ns:
+            return True             # the common case of stamp_problem's rules, inline
+        reason = stamp_problem(stamp_ns, now, self._max_age_ns, self._max_future_ns) or error
         if reason:
             self.rejections[topic][reason] += 1
             return False
@@ -388,10 +397,24 @@ class EstimatorFrontEnd:
         if result.accepted or result.reason == 'gated':
             # A rejected (non-finite, impossible) measurement has no meaningful innovation:
             # the last one stays.
-            innov = [float(v) if math.isfinite(v) else 0.0 for v in result.innovation][:2]
-            innov += [0.0] * (2 - len(innov))
-            nis = float(result.nis) if math.isfinite(result.nis) else 0.0
-            self._last_innovation[sensor] = (innov, nis)
+            self._last_innovation[sensor] = result
+
+    def _innovations(self):
+        """((position innovations), (velocity innovations), (NIS)) of the position sensors'
+        latest updates: 0 before the first update, for a velocity that was not measured and
+        for anything not finite (outputs are never non-finite)."""
+        position, velocity, nis = [], [], []
+        for sensor in POSITION_SENSORS:
+            result = self._last_innovation[sensor]
+            if result is None:
+                y, n = (), 0.0
+            else:
+                y, n = result.innovation.tolist(), result.nis
+            y = [v if math.isfinite(v) else 0.0 for v in y[:2]] + [0.0] * (2 - len(y[:2]))
+            position.append(y[0])
+            velocity.append(y[1])
+            nis.append(float(n) if math.isfinite(n) else 0.0)
+        return tuple(position), tuple(velocity), tuple(nis)
 
     def _output_if_complete(self, entry):
         """The output of an entry's stamp once every live position sensor has reported it
@@ -502,30 +525,32 @@ class EstimatorFrontEnd:
         e = self.filter.estimate() if estimate is None else estimate
         if not e.valid:
             return False
-        if stiffness and self._settle_until_ns is not None:
-            return False
-        return bool(not stiffness or e.stiffness_sigma_n_per_m
-                    <= self.values['valid_stiffness_rel_sigma'] * e.stiffness_n_per_m)
+        return not stiffness or self._stiffness_converged(e)
+
+    def _stiffness_converged(self, e):
+        """The stiffness of a valid estimate ``e`` is usable: not settling after a
+        touch-down, relative sigma below ``valid_stiffness_rel_sigma``."""
+        return self._settle_until_ns is None and bool(
+            e.stiffness_sigma_n_per_m
+            <= self.values['valid_stiffness_rel_sigma'] * e.stiffness_n_per_m)
 
     def _output(self, t_ns, age_ns=0, now=None, invalid=False):
         """The estimates to publish at t (``age_ns`` old, at node-clock time ``now``; flagged
         invalid with ``invalid``), or None (counted) if any is not finite."""
         e = self.filter.estimate()
-        values = (e.sinkage_m, e.sinkage_sigma_m, e.deflection_m, e.deflection_sigma_m,
-                  e.stiffness_n_per_m, e.stiffness_sigma_n_per_m)
-        if not all(math.isfinite(x) for x in values) or not all(
-                math.isfinite(x) for x in e.state):
+        if not all(map(math.isfinite, (
+                e.sinkage_m, e.sinkage_sigma_m, e.deflection_m, e.deflection_sigma_m,
+                e.stiffness_n_per_m, e.stiffness_sigma_n_per_m, *e.state.tolist()))):
             # The core re-initialises on a non-finite state; never publish one.
             self.rejections['wheel']['non_finite_estimate'] += 1
             return None
         valid = not invalid and self.estimate_valid(stiffness=False, estimate=e, now=now)
-        innov = [self._last_innovation[s] for s in POSITION_SENSORS]
         self.published += 1
+        position, velocity, nis = self._innovations()
         return Output(stamp_ns=t_ns, estimate=e, valid=valid,
-                      stiffness_valid=valid and self.estimate_valid(True, e, now),
-                      innovation_position=tuple(i[0][0] for i in innov),
-                      innovation_velocity=tuple(i[0][1] for i in innov),
-                      nis=tuple(i[1] for i in innov), age_ns=age_ns)
+                      stiffness_valid=valid and self._stiffness_converged(e),
+                      innovation_position=position, innovation_velocity=velocity, nis=nis,
+                      age_ns=age_ns)
 
     def take_bekker(self):
         """The Bekker estimate (core.bekker_online.BekkerEstimate) after a new steady sample,

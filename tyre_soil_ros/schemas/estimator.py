@@ -94,9 +94,11 @@ SCHEMA = [
           'are rejected', 's', 0.001, 3600.0),
     Param('max_future_s', 0.05, 'Messages stamped further ahead of the node clock are '
           'rejected', 's', 0.0, 10.0),
-    Param('publish_rate_hz', 0.0, 'Rate of the estimate topics: the estimates of a stamp go '
-          'out once it is at least 1/rate (less half a measurement period) after the last '
-          'published stamp; every measurement still updates the filter (0: every stamp)',
+    Param('publish_rate_hz', 200.0, 'Rate of the estimate topics: the estimates of a stamp '
+          'go out once it is at least 1/rate (less half a measurement period) after the last '
+          'published stamp; every measurement still updates the filter (0: every stamp). '
+          'Default: the loop\'s 200 Hz (1 kHz sensors: five publications per 5 ms, not per '
+          '1 ms; the newest estimate out is then up to 4 ms older, a published one no later)',
           'Hz', 0.0, 10000.0),
     Param('history_length_s', 0.5, 'A position measurement stamped up to this much before the '
           'newest one re-runs the filter from its stamp (a lagging link, sensors with '
