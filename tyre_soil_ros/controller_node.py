@@ -41,15 +41,21 @@ class ControllerNode(Node):
         self.params = ParameterSet(self, SCHEMA, validate=validate, on_change=self._on_change)
         v = self.params.values
         self.loop = ControllerLoop(v, plant_listening=self._plant_listening)
+        self.now_ns = node_main.NodeClock(self).now_ns
         self._pub_force = itf.publisher(self, itf.FORCE_COMMAND)
         self._pub_pressure = itf.publisher(self, itf.PRESSURE_COMMAND)
         self._pub_state = itf.publisher(self, itf.CONTROLLER_STATE)
         self._pub_diag = itf.publisher(self, itf.DIAGNOSTICS)
+        self._packers = {}              # frame -> the commands' CdrPackers
+        # Estimates, load and actuator force arrive at the measurement rate: serialized
+        # (raw), read from their bytes (conversions.cdr_*), a message that is not in the
+        # common well-formed shape deserialized in full so its rejection keeps its reason.
         for key, topic in (('sinkage', itf.ESTIMATE_SINKAGE),
                            ('deflection', itf.ESTIMATE_DEFLECTION)):
-            itf.subscription(self, topic, lambda msg, key=key: self.on_estimate(key, msg))
-        itf.subscription(self, itf.LOAD_SENSOR, self.on_load)
-        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR, self.on_actuator_force)
+            itf.subscription(self, topic, lambda data, key=key: self.on_estimate(key, data),
+                             raw=True)
+        itf.subscription(self, itf.LOAD_SENSOR, self.on_load, raw=True)
+        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR, self.on_actuator_force, raw=True)
         # Until the first valid estimate the held pressure is the tyre's measured one, so a
         # (re)started controller holds what the tyre has instead of jumping to the nominal.
         itf.subscription(self, itf.PRESSURE_SENSOR, self.on_pressure)
@@ -69,36 +75,50 @@ class ControllerNode(Node):
         pub = self._pub_pressure if actuation == 'pressure' else self._pub_force
         return pub.get_subscription_count() > 0
 
-    def now_ns(self):
-        """Node clock (ROS time; sim time if use_sim_time) in ns."""
-        return self.get_clock().now().nanoseconds
-
     # -- inputs: message -> values -> loop ------------------------------------------------
     def _stamp(self, msg, source, now):
         return conv.check_stamp(msg.header.stamp, now, self.loop.max_age_ns(source))
 
     def on_estimate(self, key, msg):
-        """estimate/sinkage or estimate/deflection arrived."""
+        """estimate/sinkage or estimate/deflection arrived (serialized, or a message)."""
         now = self.now_ns()
+        fast = conv.cdr_scalar(msg) if isinstance(msg, bytes) else None
         try:
-            stamp_ns = self._stamp(msg, 'estimate', now)
-            value, _sigma, valid = conv.read_scalar(msg, f'{key} estimate')
+            if fast is not None and fast[3] >= 0.0:
+                stamp_ns, frame, value, _sigma, flag = fast
+                conv.check_stamp_ns(stamp_ns, now, self.loop.max_age_ns('estimate'))
+                valid = flag >= 0.5
+            else:
+                if isinstance(msg, bytes):
+                    msg = conv.deserialize(msg, itf.ESTIMATE_SINKAGE.type)
+                stamp_ns, frame = self._stamp(msg, 'estimate', now), msg.header.frame_id
+                value, _sigma, valid = conv.read_scalar(msg, f'{key} estimate')
         except conv.MessageError as exc:
-            actions = self.loop.rejected('estimate', exc.reason, str(exc), now)
-        else:
-            actions = self.loop.estimate(key, stamp_ns, value, valid, msg.header.frame_id, now)
-        self._apply(actions)
+            return self._rejected('estimate', exc, now)
+        return self._apply(self.loop.estimate(key, stamp_ns, value, valid, frame, now))
+
+    def _rejected(self, source, exc, now):
+        self._apply(self.loop.rejected(source, exc.reason, str(exc), now))
+
+    @staticmethod
+    def _force(data):
+        """(stamp ns, force.z N) of a WrenchStamped (serialized, or a message); raises
+        MessageError with the reason."""
+        if isinstance(data, bytes):
+            fast = conv.cdr_force(data)
+            if fast is not None:
+                return fast
+            data = conv.deserialize(data, itf.LOAD_SENSOR.type)
+        return conv.stamp_to_ns(data.header.stamp), conv.read_force(data)
 
     def on_load(self, msg):
         """sensors/load: the known wheel load (N)."""
         now = self.now_ns()
         try:
-            load = conv.read_force(msg)
+            _, load = self._force(msg)
         except conv.MessageError as exc:
-            actions = self.loop.rejected('load', exc.reason, str(exc), now)
-        else:
-            actions = self.loop.load(load, now)
-        self._apply(actions)
+            return self._rejected('load', exc, now)
+        return self._apply(self.loop.load(load, now))
 
     def on_pressure(self, msg):
         """sensors/tyre_pressure: the held pressure before any valid estimate."""
@@ -116,13 +136,11 @@ class ControllerNode(Node):
         """sensors/actuator_force: the force the plant applied, for the actuator check."""
         now = self.now_ns()
         try:
-            stamp_ns = self._stamp(msg, 'actuator_force', now)
-            force = conv.read_force(msg)
+            stamp_ns, force = self._force(msg)
+            conv.check_stamp_ns(stamp_ns, now, self.loop.max_age_ns('actuator_force'))
         except conv.MessageError as exc:
-            actions = self.loop.rejected('actuator_force', exc.reason, str(exc), now)
-        else:
-            actions = self.loop.actuator_force(stamp_ns, force, now)
-        self._apply(actions)
+            return self._rejected('actuator_force', exc, now)
+        return self._apply(self.loop.actuator_force(stamp_ns, force, now))
 
     def on_watchdog(self, now_ns=None):
         """Timer: the loop's staleness check (safe state; while safe, the hold again)."""
@@ -133,14 +151,32 @@ class ControllerNode(Node):
         node_main.apply_actions(self, actions, self._publish)
 
     def _publish(self, out):
-        stamp = conv.ns_to_stamp(out.stamp_ns)
-        self._pub_force.publish(conv.make_force(stamp, out.frame, out.force_n))
-        if out.publish_pressure:
-            self._pub_pressure.publish(conv.make_pressure(stamp, out.frame,
-                                                          out.pressure_kpa * 1e3))
-        zeros = [0.0] * len(out.state_values)
-        self._pub_state.publish(conv.make_joint_state(stamp, itf.CONTROLLER_STATE_NAMES,
-                                                      out.state_values, zeros))
+        """The command of one Output, serialized (CdrPacker per frame: the estimate's): the
+        actuated command first (the plant is waiting for it), then the other and the state."""
+        packers = self._packers.get(out.frame)
+        if packers is None:
+            if len(self._packers) >= 8:          # frames of a misconfigured producer
+                self._packers.clear()
+            packers = self._packers[out.frame] = self._make_packers(out.frame)
+        t = out.stamp_ns
+        force = (self._pub_force, packers[0].pack(t, (out.force_n,)))
+        pressure = (self._pub_pressure, packers[1].pack(t, (out.pressure_kpa * 1e3,))) if \
+            out.publish_pressure else None
+        first, second = (pressure, force) if self.loop.values['actuation'] == 'pressure' \
+            else (force, pressure)
+        for item in (first, second):
+            if item is not None:
+                item[0].publish(item[1])
+        self._pub_state.publish(packers[2].pack(t, out.state_values))
+
+    @staticmethod
+    def _make_packers(frame):
+        stamp = conv.ns_to_stamp(0)
+        names = itf.CONTROLLER_STATE_NAMES
+        state = conv.make_joint_state(stamp, names, [0.0] * len(names), [0.0] * len(names))
+        return (conv.CdrPacker(conv.make_force(stamp, frame, 0.0), ('wrench.force.z',)),
+                conv.CdrPacker(conv.make_pressure(stamp, frame, 0.0), ('fluid_pressure',)),
+                conv.CdrPacker(state, ('position',)))
 
     def diagnostic_status(self):
         """The node's DiagnosticStatus."""

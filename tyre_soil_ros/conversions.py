@@ -50,11 +50,15 @@ def ns_to_stamp(ns):
 
 def check_stamp(stamp, now_ns, max_age_ns, max_future_ns=50_000_000):
     """Return the stamp in ns, or raise for a zero, future or stale stamp."""
-    t = stamp_to_ns(stamp)
-    problem = stamp_problem(t, now_ns, max_age_ns, max_future_ns)
+    return check_stamp_ns(stamp_to_ns(stamp), now_ns, max_age_ns, max_future_ns)
+
+
+def check_stamp_ns(t_ns, now_ns, max_age_ns, max_future_ns=50_000_000):
+    """:func:`check_stamp` of a stamp already in ns (a serialized message's)."""
+    problem = stamp_problem(t_ns, now_ns, max_age_ns, max_future_ns)
     if problem:
         raise MessageError(*problem)
-    return t
+    return t_ns
 
 
 def _finite(value, what):
@@ -133,6 +137,29 @@ def cdr_force(data):
     except struct.error:
         return None
     return (stamp, wrench[2]) if all(map(math.isfinite, wrench)) else None
+
+
+_VECTOR = struct.Struct('<3d')
+
+
+def cdr_scalar(data):
+    """(stamp ns, frame_id, x, y, z) of a serialized Vector3Stamped whose vector is finite
+    and frame_id plain ASCII; None for any other (then :func:`deserialize` and
+    :func:`read_scalar` say why)."""
+    try:
+        if data[:2] != _CDR_LE:
+            return None
+        stamp, o = _cdr_stamp_end(data)
+        frame = data[16:o - 1]
+        if not frame.isascii() or data[o - 1:o] != b'\x00':
+            return None
+        o += -(o - 4) & 7
+        x, y, z = _VECTOR.unpack_from(data, o)
+    except struct.error:
+        return None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        return None
+    return stamp, frame.decode('ascii'), x, y, z
 
 
 class CdrPacker:

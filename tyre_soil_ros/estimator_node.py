@@ -36,8 +36,7 @@ class EstimatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('estimator', **kwargs)
-        self._ros_time_active = self.get_clock().ros_time_is_active
-        self.add_post_set_parameters_callback(self._on_time_source)
+        self.now_ns = node_main.NodeClock(self).now_ns
         self.params = ParameterSet(self, SCHEMA, bind=False)
         v = self.params.values
         self.library = load_library([v['soil_profile_file']] if v['soil_profile_file']
@@ -92,20 +91,6 @@ class EstimatorNode(Node):
         self.get_logger().info(
             f'estimator: nominal profile {v["nominal_profile"]}, tyre {v["tyre"]}, gate '
             f'chi2 {v["gate_chi2"]:g}')
-
-    def now_ns(self):
-        """The node clock (ns; /clock under use_sim_time). Without ROS time active, rcl's ROS
-        clock is the system clock (CLOCK_REALTIME), read here directly: ``Clock.now()``
-        costs microseconds, and the front end reads the clock at every message."""
-        if self._ros_time_active:
-            return self.get_clock().now().nanoseconds
-        return time.time_ns()
-
-    def _on_time_source(self, parameters):
-        """After a parameter change: follow ``use_sim_time`` (rclpy's TimeSource has switched
-        the clock in its set callback)."""
-        if any(p.name == 'use_sim_time' for p in parameters):
-            self._ros_time_active = self.get_clock().ros_time_is_active
 
     # -- parameters -----------------------------------------------------------------------
     def _subscribe_command(self, wanted):

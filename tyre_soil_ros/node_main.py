@@ -22,6 +22,7 @@ destroyed and the context shut down in order.
 """
 
 import signal
+import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -30,6 +31,28 @@ from rclpy.task import Future
 
 from .loop.actions import Event
 from .schemas.common import EXECUTORS  # noqa: F401 - the executor parameter's choices
+
+
+class NodeClock:
+    """A node's clock (``now_ns()``, integer ns) read cheaply: while ROS time is not active,
+    rcl's ROS clock is the system clock (CLOCK_REALTIME), read here directly; ``Clock.now()``
+    costs microseconds and the nodes read the clock at every message. Follows
+    ``use_sim_time`` (rclpy's TimeSource switches the clock in its set callback)."""
+
+    def __init__(self, node):
+        self._node = node
+        self._ros_time = node.get_clock().ros_time_is_active
+        node.add_post_set_parameters_callback(self._on_parameters)
+
+    def _on_parameters(self, parameters):
+        if any(p.name == 'use_sim_time' for p in parameters):
+            self._ros_time = self._node.get_clock().ros_time_is_active
+
+    def now_ns(self):
+        """The node clock now (ns; /clock under use_sim_time)."""
+        if self._ros_time:
+            return self._node.get_clock().now().nanoseconds
+        return time.time_ns()
 
 
 def apply_actions(node, actions, publish):

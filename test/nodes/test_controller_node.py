@@ -270,6 +270,34 @@ def test_measured_actuator_force_reaches_the_check(harness):
 
 
 @pytest.mark.parametrize('harness', [GAINS], indirect=True)
+def test_malformed_measurement_rate_inputs_are_rejected_with_their_reason(harness):
+    """Load and actuator force arrive serialized (raw subscriptions, conversions.cdr_force):
+    a non-finite wrench or a stale stamp is still rejected by reason and counted, and the
+    last good load stays in use; a sigma below 0 on an estimate is refused as such."""
+    h = harness
+    loop = h.node.loop
+    assert h.send(0.10, 0.04, load=LOAD)
+    assert loop.load_n == LOAD
+    force = itf.publisher(h.peer.node, itf.ACTUATOR_FORCE_SENSOR)
+    assert h.spin_until(lambda: force.get_subscription_count() > 0, 10.0)
+    stamp = conv.ns_to_stamp(h.now)
+    bad_load = conv.make_force(stamp, 'wheel', 1000.0)
+    bad_load.wrench.torque.x = float('nan')
+    stale = conv.make_force(conv.ns_to_stamp(h.now - 10 * NS), 'wheel', 0.0)
+    for pub, msg, reason in ((h.pub['load'], bad_load, 'load_non_finite'),
+                             (force, stale, 'actuator_force_stale_stamp')):
+        for _ in range(100):           # re-sent: best effort
+            pub.publish(msg)
+            if h.spin_until(lambda: loop.rejections.get(reason, 0) >= 1, 0.05):
+                break
+        assert loop.rejections.get(reason, 0) >= 1, (reason, loop.rejections)
+    assert loop.load_n == LOAD and loop.actuator.measured_ns is None
+    h.pub['sinkage'].publish(conv.make_scalar(stamp, 'wheel', 0.1, -1.0))
+    assert h.spin_until(lambda: loop.rejections['negative_sigma'] >= 1, 5.0)
+    assert loop.safe and loop.safe_reason == 'negative_sigma'
+
+
+@pytest.mark.parametrize('harness', [GAINS], indirect=True)
 def test_parameters_are_validated_all_or_nothing(harness):
     node = harness.node
     result = node.set_parameters([Parameter('kp', value=-1.0)])[0]

@@ -99,3 +99,21 @@ def test_a_packer_refuses_a_slot_that_is_not_a_float64():
     proto = conv.make_scalar(conv.ns_to_stamp(0), 'wheel', 0.0)
     with pytest.raises(ValueError, match='header.frame_id'):
         conv.CdrPacker(proto, ('header.frame_id',))
+
+
+@pytest.mark.parametrize('frame', ['', 'a', 'wheel', 'base_link_12'])
+def test_scalar_read_from_its_bytes(frame):
+    msg = conv.make_scalar(conv.ns_to_stamp(STAMP_NS), frame, 0.0937, 2.5e-4, True)
+    data = serialize_message(msg)
+    assert conv.cdr_scalar(data) == (STAMP_NS, frame, 0.0937, 2.5e-4, 1.0)
+    msg.vector.y = -1.0                 # read: the caller refuses the negative sigma
+    assert conv.cdr_scalar(serialize_message(msg))[3] == -1.0
+    msg.vector.z = math.nan
+    assert conv.cdr_scalar(serialize_message(msg)) is None
+    assert conv.cdr_scalar(data[:-4]) is None
+    assert conv.cdr_scalar(b'\x00\x00' + data[2:]) is None
+
+
+def test_scalar_with_a_frame_that_is_not_ascii_is_left_to_the_full_reader():
+    msg = conv.make_scalar(conv.ns_to_stamp(STAMP_NS), 'r\u00e4d', 0.1)
+    assert conv.cdr_scalar(serialize_message(msg)) is None
