@@ -65,7 +65,7 @@ class EstimatorNode(Node):
         self._cdr['state'] = conv.CdrPacker(state, ('position', 'velocity'))
         self._cdr['innovation'] = conv.CdrPacker(innovation,
                                                  ('position', 'velocity', 'effort'))
-        self._outputs = [(self._pub[name].publish, self._cdr[name].pack) for name in (
+        self._outputs = [(self._pub[name], self._cdr[name].pack) for name in (
             'sinkage', 'deflection', 'stiffness', 'state', 'innovation')]
         front = self.front
         # The measurement-rate streams arrive serialized (raw): read from their bytes
@@ -190,8 +190,8 @@ class EstimatorNode(Node):
                    1.0 if out.stiffness_valid else 0.0),
                   e.state.tolist(),
                   out.innovation_position + out.innovation_velocity + out.nis)
-        for (publish, pack), v in zip(self._outputs, values):
-            publish(pack(t, v))
+        for (pub, pack), v in zip(self._outputs, values):
+            pub.publish(pack(t, v))
 
     def diagnostic_status(self):
         """The estimator's DiagnosticStatus (values from the front end)."""

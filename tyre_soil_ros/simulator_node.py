@@ -51,28 +51,38 @@ class SimulatorNode(Node):
         if self.loop.clock_mode:
             self._pub['clock'] = itf.publisher(self, itf.CLOCK)
             self._clock_msg = itf.CLOCK.type()
-        # Preallocated messages: only their stamps and values change.
+        # The samples go out serialized (raw): each topic's bytes refilled per sample
+        # (conversions.CdrPacker), half the cost of a built message's publication.
         stamp = conv.ns_to_stamp(0)
-        self._msg = {
-            'wheel': conv.make_joint_state(stamp, ['wheel'], [0.0], [0.0]),
-            'deflection': conv.make_joint_state(stamp, ['tyre_deflection'], [0.0], [0.0]),
-            'load': conv.make_force(stamp, frame, 0.0),
-            'actuator_force': conv.make_force(stamp, frame, 0.0),
-            'pressure': conv.make_pressure(stamp, frame, 0.0),
-            'truth_state': conv.make_joint_state(stamp, itf.MASS_NAMES, [0.0] * 3, [0.0] * 3),
-            'truth_sinkage': conv.make_scalar(stamp, frame, 0.0),
-            'truth_deflection': conv.make_scalar(stamp, frame, 0.0),
-            'truth_stiffness': conv.make_scalar(stamp, frame, 0.0),
-            'truth_pressure': conv.make_pressure(stamp, frame, 0.0),
-            'truth_contact': conv.make_scalar(stamp, frame, 0.0),
-            'speed': itf.SPEED_SENSOR.type(),
-        }
-        for msg in self._msg.values():
+        joints = {'wheel': ['wheel'], 'deflection': ['tyre_deflection'],
+                  'truth_state': itf.MASS_NAMES}
+        msgs = {key: conv.make_joint_state(stamp, names, [0.0] * len(names),
+                                           [0.0] * len(names))
+                for key, names in joints.items()}
+        for key in ('load', 'actuator_force'):
+            msgs[key] = conv.make_force(stamp, frame, 0.0)
+        for key in ('pressure', 'truth_pressure'):
+            msgs[key] = conv.make_pressure(stamp, frame, 0.0)
+        for key in ('truth_sinkage', 'truth_deflection', 'truth_stiffness', 'truth_contact'):
+            msgs[key] = conv.make_scalar(stamp, frame, 0.0)
+        msgs['speed'] = conv.make_speed(stamp, frame, 0.0)
+        for msg in msgs.values():
             msg.header.frame_id = frame
-        self._write = {'wheel': self._write_joint, 'deflection': self._write_joint,
-                       'load': self._write_force, 'actuator_force': self._write_force,
-                       'pressure': self._write_pressure, 'truth': self._write_truth,
-                       'speed': self._write_speed}
+        slots = dict.fromkeys(('wheel', 'deflection'), ('position', 'velocity'))
+        slots.update(dict.fromkeys(('load', 'actuator_force'), ('wrench.force.z',)))
+        slots.update(pressure=('fluid_pressure', 'variance'),
+                     truth_state=('position', 'velocity', 'effort'),
+                     truth_pressure=('fluid_pressure',), truth_contact=('vector.x', 'vector.z'),
+                     speed=('twist.linear.x',))
+        slots.update(dict.fromkeys(('truth_sinkage', 'truth_deflection', 'truth_stiffness'),
+                                   ('vector.x',)))
+        #: stream or truth topic -> (publisher, pack(stamp_ns, values)).
+        self._out = {key: (self._pub[key], conv.CdrPacker(msgs[key], slots[key]).pack)
+                     for key in msgs}
+        self._write = {key: self._write_sample for key in (
+            'wheel', 'deflection', 'load', 'actuator_force', 'pressure', 'speed')}
+        self._write['truth'] = self._write_truth
+        self._now_ns = node_main.NodeClock(self).now_ns
 
         for kind, (topic, _) in COMMANDS.items():
             itf.subscription(self, topic, lambda msg, kind=kind: self._on_command(kind, msg))
@@ -108,7 +118,7 @@ class SimulatorNode(Node):
         """The time commands are judged against: simulated time with /clock, else node clock."""
         if self.loop.clock_mode:
             return self.loop.sim_time_ns
-        return self.get_clock().now().nanoseconds
+        return self._now_ns()
 
     def _on_command(self, kind, msg):
         """A command message: malformed ones are counted by reason, the rest validated."""
@@ -131,63 +141,32 @@ class SimulatorNode(Node):
         stamped when due on the wall-clock lock, SimulatorLoop.advance)."""
         if n <= 0:
             return
-        now_ns = 0 if self.loop.clock_mode else self.get_clock().now().nanoseconds
-        last_ns = stamp = None
+        now_ns = 0 if self.loop.clock_mode else self._now_ns()
+        write = self._write
         for stream, stamp_ns, value in self.loop.advance(n, now_ns, wall_s):
-            if stamp_ns != last_ns:
-                last_ns, stamp = stamp_ns, conv.ns_to_stamp(stamp_ns)
-            self._write[stream](stream, stamp, value)
+            write[stream](stream, stamp_ns, value)
         if self.loop.clock_mode:
             self._clock_msg.clock = conv.ns_to_stamp(self.loop.sim_time_ns)
             self._pub['clock'].publish(self._clock_msg)
 
-    def _write_joint(self, key, stamp, value):
-        msg = self._msg[key]
-        msg.header.stamp = stamp
-        msg.position = [value[0]]
-        msg.velocity = [value[1]]
-        self._pub[key].publish(msg)
+    def _write_sample(self, key, stamp_ns, value):
+        """A sensor sample: wheel and deflection (position, velocity), load and actuator
+        force (N), pressure (Pa, variance), speed (m/s: twist.linear.x, the rest 0)."""
+        pub, pack = self._out[key]
+        pub.publish(pack(stamp_ns, value if isinstance(value, tuple) else (value,)))
 
-    def _write_force(self, key, stamp, force_n):
-        msg = self._msg[key]
-        msg.header.stamp = stamp
-        msg.wrench.force.z = force_n
-        self._pub[key].publish(msg)
-
-    def _write_pressure(self, key, stamp, value):
-        msg = self._msg[key]
-        msg.header.stamp = stamp
-        msg.fluid_pressure, msg.variance = value
-        self._pub[key].publish(msg)
-
-    def _write_speed(self, key, stamp, speed_mps):
-        msg = self._msg[key]            # twist.linear.x: forward speed (m/s), the rest 0
-        msg.header.stamp = stamp
-        msg.twist.linear.x = float(speed_mps)
-        self._pub[key].publish(msg)
-
-    def _write_truth(self, _, stamp, truth):
-        m = self._msg
-        msg = m['truth_state']
-        msg.header.stamp = stamp
-        msg.position, msg.velocity, msg.effort = truth.position, truth.velocity, truth.effort
-        self._pub['truth_state'].publish(msg)
-        for key, value in (('truth_sinkage', truth.sinkage_m),
-                           ('truth_deflection', truth.deflection_m),
-                           ('truth_stiffness', truth.soil_stiffness_n_per_m)):
-            msg = m[key]
-            msg.header.stamp = stamp
-            msg.vector.x = value
-            self._pub[key].publish(msg)
-        msg = m['truth_pressure']
-        msg.header.stamp = stamp
-        msg.fluid_pressure = truth.pressure_pa
-        self._pub['truth_pressure'].publish(msg)
-        msg = m['truth_contact']       # x: contact force (N), z: 1 in contact, 0 airborne
-        msg.header.stamp = stamp
-        msg.vector.x = truth.contact_force_n
-        msg.vector.z = 1.0 if truth.in_contact else 0.0
-        self._pub['truth_contact'].publish(msg)
+    def _write_truth(self, _, stamp_ns, truth):
+        out = self._out
+        for key, values in (
+                ('truth_state', truth.position + truth.velocity + truth.effort),
+                ('truth_sinkage', (truth.sinkage_m,)),
+                ('truth_deflection', (truth.deflection_m,)),
+                ('truth_stiffness', (truth.soil_stiffness_n_per_m,)),
+                ('truth_pressure', (truth.pressure_pa,)),
+                # x: contact force (N), z: 1 in contact, 0 airborne
+                ('truth_contact', (truth.contact_force_n, 1.0 if truth.in_contact else 0.0))):
+            pub, pack = out[key]
+            pub.publish(pack(stamp_ns, values))
 
     # -- diagnostics ----------------------------------------------------------------------
     def diagnostic_status(self):

@@ -73,9 +73,11 @@ def capture(node, key):
     original = publisher.publish
 
     def publish(msg):
+        original(msg)
+        if isinstance(msg, bytes):          # published serialized (conversions.CdrPacker)
+            msg = conv.deserialize(msg, publisher.msg_type)
         stamp = msg.clock if key == 'clock' else msg.header.stamp
         store.append((conv.stamp_to_ns(stamp), copy.deepcopy(msg)))
-        original(msg)
     publisher.publish = publish
     return store
 
