@@ -25,15 +25,17 @@ warm-up, over a window of ``--window`` seconds:
 
 Configurations: the bringup default (pressure plant, pressure actuation, paper_dense_sand,
 5 ms timer, 200 Hz sensors), a 500 Hz loop (2 ms timer) and the 1 kHz loop (1 ms timer,
-wheel/deflection/load at 1 kHz) with the nodes' own main() (SingleThreadedExecutor), then
-the 1 kHz loop with every node spun by MultiThreadedExecutor and by EventsExecutor
-(spin_once) through ``bench/run_node.py``, and a two-process ping-pong
-(``bench/pingpong.py``) at 1 kHz per executor. The peer's own CPU is reported: on two
-cores it competes with the nodes.
+wheel/deflection/load at 1 kHz; the estimates at the estimator's default 200 Hz, then every
+stamp's) with the nodes' own main() (node_main: EventsExecutor), then the 1 kHz loop with
+every node spun by MultiThreadedExecutor and by EventsExecutor (spin_once) through
+``bench/run_node.py``, and a two-process ping-pong (``bench/pingpong.py``) at 1 kHz per
+executor. The peer's own CPU is reported: on two cores it competes with the nodes.
+``--loop-only K ...`` runs only the loop configurations K (0: the default loop).
 """
 
 import argparse
 import os
+import struct
 import subprocess
 import sys
 import time
@@ -63,10 +65,10 @@ KHZ = {'update_period_s': 0.001, 'wheel_rate_hz': 1000.0, 'deflection_rate_hz': 
 #: In between: 2 ms timer, measurement streams at 500 Hz.
 HZ500 = {'update_period_s': 0.002, 'wheel_rate_hz': 500.0, 'deflection_rate_hz': 500.0,
          'load_rate_hz': 500.0}
-#: The 1 kHz loop with the estimates published at 200 Hz (the estimator's publish_rate_hz;
-#: every measurement still updates the filter): key 'estimator' holds that node's extra
-#: parameters.
-KHZ_EST200 = dict(KHZ, estimator={'publish_rate_hz': 200.0})
+#: The 1 kHz loop with the estimates of every stamp published (the estimator's
+#: publish_rate_hz 0; its default publishes them at 200 Hz, every measurement still updating
+#: the filter): key 'estimator' holds that node's extra parameters.
+KHZ_EVERY = dict(KHZ, estimator={'publish_rate_hz': 0.0})
 #: Estimator cost per stamp by layer, in-process (bench/estimator_cost.py): (label, layer,
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
@@ -118,14 +120,29 @@ def stamp_ns(stamp):
     return stamp.sec * NS + stamp.nanosec
 
 
-class BenchPeer:
-    """A node on a private Context with its executor: the bench's in-process observer."""
+_STAMP = struct.Struct('<iI')
+_F64 = struct.Struct('<d')
 
-    def __init__(self, name, domain_id):
+
+def raw_stamp_ns(data):
+    """The header stamp (ns) of a serialized stamped message."""
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * NS + nanosec
+
+
+class BenchPeer:
+    """A node on a private Context with its executor: the bench's in-process observer
+    (``events``: rclpy's EventsExecutor, the nodes' own, else SingleThreaded)."""
+
+    def __init__(self, name, domain_id, events=False):
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if events:
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
     def spin_for(self, seconds, until=None):
@@ -143,30 +160,33 @@ class BenchPeer:
 
 
 class LoopPeer(BenchPeer):
-    """In-process observer of the loop on a private Context."""
+    """In-process observer of the loop on a private Context: the nodes' executor
+    (EventsExecutor) and the measurement-rate topics taken serialized, their stamps read
+    from the bytes (the CDR header: stamp.sec, stamp.nanosec after the 4-byte encapsulation),
+    so the observer adds as little as it can to what it measures and to the machine's load."""
 
     def __init__(self, domain_id):
-        super().__init__('bench_loop_peer', domain_id)
+        super().__init__('bench_loop_peer', domain_id, events=True)
         self.wheel, self.command, self.diag, self.estimate = [], [], [], []
         self.est_diag = []
-        topic, msg_type, qos = itf.WHEEL_SENSOR
-        self.node.create_subscription(msg_type, topic, self._on_wheel, qos)
-        topic, msg_type, qos = itf.PRESSURE_COMMAND
-        self.node.create_subscription(msg_type, topic, self._on_command, qos)
-        topic, msg_type, qos = itf.ESTIMATE_SINKAGE
-        self.node.create_subscription(msg_type, topic, self._on_estimate, qos)
+        for topic, callback in ((itf.WHEEL_SENSOR, self._on_wheel),
+                                (itf.PRESSURE_COMMAND, self._on_command),
+                                (itf.ESTIMATE_SINKAGE, self._on_estimate)):
+            self.node.create_subscription(topic.type, topic.name, callback, topic.qos,
+                                          raw=True)
         topic, msg_type, qos = itf.DIAGNOSTICS
         self.node.create_subscription(msg_type, topic, self._on_diag, qos)
 
-    def _on_wheel(self, msg):
-        self.wheel.append((time.time_ns(), stamp_ns(msg.header.stamp)))
+    def _on_wheel(self, data):
+        self.wheel.append((time.time_ns(), raw_stamp_ns(data)))
 
-    def _on_command(self, msg):
-        self.command.append((time.time_ns(), stamp_ns(msg.header.stamp)))
+    def _on_command(self, data):
+        self.command.append((time.time_ns(), raw_stamp_ns(data)))
 
-    def _on_estimate(self, msg):
-        self.estimate.append((time.time_ns(), stamp_ns(msg.header.stamp),
-                              int(msg.vector.z > 0.5)))
+    def _on_estimate(self, data):
+        # The validity flag is vector.z, the message's last float64.
+        self.estimate.append((time.time_ns(), raw_stamp_ns(data),
+                              int(_F64.unpack_from(data, len(data) - 8)[0] > 0.5)))
 
     def _on_diag(self, msg):
         for status in msg.status:
@@ -401,18 +421,31 @@ def main(argv=None):
     parser.add_argument('--tree', default=REPO, help='source tree whose estimator cost is '
                         'measured (another checkout for a before/after)')
     parser.add_argument('--cost-only', action='store_true', help='only the in-process cost')
+    parser.add_argument('--loop-only', type=int, nargs='*', default=None, metavar='K',
+                        help='only the loop runs K (0: the default loop; all without K), '
+                        'no cost layers or ping-pong; writes no JSON')
     args = parser.parse_args(argv)
     SOIL[0] = args.soil
     window = args.window or (4.0 if args.quick else 12.0)
     runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', {}),
             ('500 Hz loop (2 ms timer), main()', 'main', HZ500),
-            ('1 kHz loop, main() = SingleThreaded', 'main', KHZ),
-            ('1 kHz loop, estimates at 200 Hz, main()', 'main', KHZ_EST200),
+            ('1 kHz loop (estimates at 200 Hz), main()', 'main', KHZ),
+            ('1 kHz loop, every stamp estimated out, main()', 'main', KHZ_EVERY),
             ('1 kHz loop, MultiThreaded', 'multi', KHZ),
             ('1 kHz loop, Events (spin_once)', 'events', KHZ)]
     if args.quick:
         runs = [runs[0], runs[2], runs[3]]
     info = machine_info()
+    if args.loop_only is not None:
+        chosen = args.loop_only or range(len(runs))
+        rows = [measure_loop(runs[k][0], runs[k][1], runs[k][2], DOMAIN_BASE + k, window)
+                for k in chosen]
+        print(table(rows, LOOP_COLUMNS, title=f'ROS loop (load at the end '
+                                              f'{os.getloadavg()[0]:.1f})'))
+        for r in rows:
+            if 'error' in r:
+                print(f'  {r["figure"]}: ERROR {r["error"]}')
+        return
     cost_rows = measure_costs(args.quick, args.tree)
     print(table(cost_rows, COST_COLUMNS, title='Estimator CPU per 1 kHz stamp (2 position '
                 'measurements, a load, a force), in-process, this thread\'s CPU'))

@@ -97,8 +97,9 @@ def node_layer(samples, batch, rate):
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     names = {p.name for p in SCHEMA}
+    # Always given (its default is not 0 everywhere): a tree without it publishes every stamp.
     over = [Parameter('publish_rate_hz', value=float(rate))] if (
-        rate and 'publish_rate_hz' in names) else []
+        'publish_rate_hz' in names) else []
     node = EstimatorNode(context=ctx, parameter_overrides=over)
     peer_ctx = rclpy.Context()
     rclpy.init(context=peer_ctx, domain_id=domain)
@@ -200,8 +201,9 @@ def allin_layer(samples, batch, rate):
     domain = int(os.environ.get('ROS_DOMAIN_ID', '0'))
     rclpy.init(domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     names = {p.name for p in SCHEMA}
+    # Always given (its default is not 0 everywhere): a tree without it publishes every stamp.
     over = [Parameter('publish_rate_hz', value=float(rate))] if (
-        rate and 'publish_rate_hz' in names) else []
+        'publish_rate_hz' in names) else []
     node = EstimatorNode(parameter_overrides=over)
     n = len(samples)
     feeder = subprocess.Popen([sys.executable, os.path.abspath(__file__), 'feed', '--stamps',
