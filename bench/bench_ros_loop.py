@@ -73,10 +73,12 @@ KHZ_EVERY = dict(KHZ, estimator={'publish_rate_hz': 0.0})
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
                ('front end (loop/estimator.py)', 'front', 0.0),
+               ('front end around the filter (filter stubbed)', 'front-python', 0.0),
                ('node callbacks, every stamp published', 'node', 0.0),
                ('node callbacks, estimates at 200 Hz', 'node', 200.0),
                ('node all-in over DDS, every stamp published', 'allin', 0.0),
-               ('node all-in over DDS, estimates at 200 Hz', 'allin', 200.0)]
+               ('node all-in over DDS, estimates at 200 Hz', 'allin', 200.0),
+               ('controller node callbacks (2 estimates, load, force)', 'controller', 0.0)]
 
 
 def node_env(domain_id):
@@ -407,7 +409,8 @@ def measure_costs(quick, tree):
                 taken.append(result['processed'])
         else:
             best = min(means)
-            rows.append({'figure': label, 'us_per_stamp': best, 'us_per_measurement': best / 2,
+            rows.append({'figure': label, 'us_per_stamp': best,
+                         'us_per_measurement': None if layer == 'controller' else best / 2,
                          'us_median': float(np.median(means)),
                          'processed': max(taken) if taken else None})
     return rows
@@ -420,7 +423,9 @@ def main(argv=None):
     parser.add_argument('--soil', default=SOIL[0], help='soil profile of the loop')
     parser.add_argument('--tree', default=REPO, help='source tree whose estimator cost is '
                         'measured (another checkout for a before/after)')
-    parser.add_argument('--cost-only', action='store_true', help='only the in-process cost')
+    parser.add_argument('--cost-only', action='store_true', help='only the in-process cost '
+                        '(writes ros_loop_cost.json, or ros_loop_cost_other_tree.json with '
+                        '--tree)')
     parser.add_argument('--loop-only', type=int, nargs='*', default=None, metavar='K',
                         help='only the loop runs K (0: the default loop; all without K), '
                         'no cost layers or ping-pong; writes no JSON')
@@ -447,10 +452,15 @@ def main(argv=None):
                 print(f'  {r["figure"]}: ERROR {r["error"]}')
         return
     cost_rows = measure_costs(args.quick, args.tree)
-    print(table(cost_rows, COST_COLUMNS, title='Estimator CPU per 1 kHz stamp (2 position '
-                'measurements, a load, a force), in-process, this thread\'s CPU'))
+    print(table(cost_rows, COST_COLUMNS, title='Estimator (and controller) CPU per 1 kHz stamp '
+                '(2 position measurements, a load, a force), in-process, this thread\'s CPU; '
+                f'load {os.getloadavg()[0]:.1f} at the end'))
     print()
     if args.cost_only:
+        own = os.path.realpath(args.tree) == os.path.realpath(REPO)
+        path = write_result('ros_loop_cost' if own else 'ros_loop_cost_other_tree', cost_rows,
+                            columns=COST_COLUMNS, tree='this tree' if own else '--tree')
+        print(f'wrote {path}')
         return
     rows = []
     for i, (label, executor, extra) in enumerate(runs):

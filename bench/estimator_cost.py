@@ -11,7 +11,10 @@ shared machine is not counted) per stamp, the mean of each batch of N stamps, pr
 JSON line with every batch mean (the caller takes the smallest: the least disturbed).
 
 Layers: ``filter`` (SoilStiffnessEKF.predict + two updates), ``front`` (EstimatorFrontEnd:
-stamp checks, input histories, lag history, outputs), ``node`` (the EstimatorNode's
+stamp checks, input histories, lag history, outputs), ``front-python`` (the front end with the
+filter's predict and update stubbed: its own Python around the filter), ``controller`` (the
+controller node's callbacks per stamp: load, actuator force, an estimate pair answered),
+``node`` (the EstimatorNode's
 subscription callbacks called directly with ready messages, publishing to a matched
 subscriber in another context; ``--rate``: its publish_rate_hz, when the tree has it; a raw
 subscription's callback gets the serialized message, as rclpy hands it). Not included:
@@ -83,6 +86,85 @@ def front_layer(samples, batch, _rate):
         front.on_position('wheel', t, s[0])
         front.on_position('deflection', t, s[1])
     return batches(step, samples, batch)
+
+
+def front_python_layer(samples, batch, rate):
+    """The front end with the filter's predict and update replaced by no-ops returning the
+    same result: what the front end costs around the filter (its Python only)."""
+    from tyre_soil_ros.core.profiles import load_library
+    from tyre_soil_ros.loop.estimator import EstimatorFrontEnd
+    from tyre_soil_ros.schemas.estimator import SCHEMA
+    now = [100 * NS]
+    values = {p.name: p.default for p in SCHEMA}
+    if 'publish_rate_hz' in values:
+        values['publish_rate_hz'] = float(rate)
+    front = EstimatorFrontEnd(values, load_library(()), lambda: now[0])
+    result = front.filter.update('wheel', samples[0][0])
+    front.filter.predict = lambda *args, **kwargs: None
+    front.filter.update = lambda *args, **kwargs: result
+
+    def step(k, s):
+        t = now[0] = 100 * NS + k * 1_000_000
+        front.on_load(t, s[2])
+        front.on_force('actuator_force', t, 0.0)
+        front.on_position('wheel', t, s[0])
+        front.on_position('deflection', t, s[1])
+    return batches(step, samples, batch)
+
+
+def controller_layer(samples, batch, _rate):
+    """The controller node's subscription callbacks per stamp (a load, an actuator force, a
+    sinkage and a deflection estimate; what rclpy hands them: the serialized message on a raw
+    subscription), each pair answered with its commands to a matched subscriber."""
+    import rclpy
+    from rclpy.serialization import serialize_message
+    from tyre_soil_ros import conversions as conv
+    from tyre_soil_ros import interfaces as itf
+    from tyre_soil_ros.controller_node import ControllerNode
+    domain = int(os.environ.get('ROS_DOMAIN_ID', '0'))
+    ctx, peer_ctx = rclpy.Context(), rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=peer_ctx, domain_id=domain)
+    node = ControllerNode(context=ctx)
+    peer = rclpy.create_node('cost_peer', context=peer_ctx)
+    for topic in (itf.FORCE_COMMAND, itf.PRESSURE_COMMAND, itf.CONTROLLER_STATE):
+        itf.subscription(peer, topic, lambda _m: None)
+    deadline = time.monotonic() + 10.0
+    while node.count_subscribers(itf.PRESSURE_COMMAND.name) < 1 and \
+            time.monotonic() < deadline:
+        time.sleep(0.05)
+    callbacks = {}
+    for sub in node.subscriptions:
+        callbacks.setdefault(sub.topic_name.lstrip('/'), []).append(sub)
+    t0 = time.time_ns()
+    now = [t0]
+    node.now_ns = lambda: now[0]                # the clock follows the stream's stamps
+    node.on_pressure(conv.make_pressure(conv.ns_to_stamp(t0), 'wheel', 276e3))
+    msgs = []
+    for k, s in enumerate(samples):
+        stamp = conv.ns_to_stamp(t0 + k * 1_000_000)
+        row = []
+        for topic, msg in ((itf.LOAD_SENSOR, conv.make_force(stamp, 'wheel', s[2])),
+                           (itf.ACTUATOR_FORCE_SENSOR, conv.make_force(stamp, 'wheel', 0.0)),
+                           (itf.ESTIMATE_SINKAGE, conv.make_scalar(stamp, 'wheel', 0.1, 1e-4)),
+                           (itf.ESTIMATE_DEFLECTION, conv.make_scalar(stamp, 'wheel', 0.04,
+                                                                      1e-4))):
+            sub = callbacks[topic.name][0]
+            row.append((sub.callback, serialize_message(msg) if getattr(sub, 'raw', False)
+                        else msg))
+        msgs.append(row)
+
+    def step(k, _s):
+        now[0] = t0 + k * 1_000_000
+        for callback, msg in msgs[k]:
+            callback(msg)
+    out = batches(step, samples, batch)
+    assert node.loop.updates >= len(samples) - 1, node.loop.rejections
+    node.destroy_node()
+    peer.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    rclpy.try_shutdown(context=peer_ctx)
+    return out
 
 
 def node_layer(samples, batch, rate):
@@ -234,8 +316,8 @@ def allin_layer(samples, batch, rate):
         'processed': taken / (2 * out['sent'] * 0.9), 'executor': kind}
 
 
-LAYERS = {'filter': filter_layer, 'front': front_layer, 'node': node_layer,
-          'allin': allin_layer}
+LAYERS = {'filter': filter_layer, 'front': front_layer, 'front-python': front_python_layer,
+          'node': node_layer, 'allin': allin_layer, 'controller': controller_layer}
 
 
 def main(argv=None):
