@@ -334,7 +334,10 @@ def test_process_truth_noise_soil_switch_and_parameter_rejection(domain_id, tmp_
         diags = peer.collect(*itf.DIAGNOSTICS)
         client = AsyncParameterClient(peer.node, 'simulator')
         assert client.wait_for_services(timeout_sec=START_TIMEOUT_S), log.read_text()
-        assert peer.spin_until(lambda: len(truth) >= 150, REACT_TIMEOUT_S), log.read_text()
+        # Waits for what it checks below: the sensors are best effort, and a starved peer
+        # loses some of them (more than 100 loads and 50 pressures are needed).
+        assert peer.spin_until(lambda: len(truth) >= 150 and len(loads) >= 120
+                               and len(pressures) >= 60, REACT_TIMEOUT_S), log.read_text()
         assert proc.alive()
 
         # 1. Ground truth of the step load against the core simulation, by stamp.
