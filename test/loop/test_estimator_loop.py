@@ -228,7 +228,8 @@ def test_the_prediction_applies_the_load_and_force_at_the_start_of_the_interval(
 
 
 def test_positions_older_than_the_history_are_rejected_and_equal_stamps_only_update(rig):
-    front, clock, stream = rig()
+    # Every stamp published (publish_rate_hz 0): the repeated stamp's estimates go out again.
+    front, clock, stream = rig(publish_rate_hz=0.0)
     stream.feed(50)
     t = front.filter_time_ns
     steps = front.filter._steps
