@@ -1,13 +1,16 @@
 """Estimator accuracy and cost benchmark (issue 4); prints a table, writes a JSON file.
 
-    python bench/bench_estimator.py [--quick] [--out bench/results/estimator.json]
+    python bench/bench_estimator.py [--quick] [--seed-offset N] [--out FILE.json]
 
 For every soil in the library (those whose Bekker sinkage at the nominal load exceeds the tyre
 radius are impassable and skipped with a note) and for a terrain change dense -> loose sand
 in mid-run, the plant of the model core (``core.plant.Plant``, paper kind, 1 ms internal
 step) is driven by the simulator's default load scenario (a step from 0 to 16 929 N at
 0.5 s) and sampled like the simulator samples it (config/simulator.yaml defaults: wheel and
-deflection at 200 Hz with 0.5 mm / 10 mm/s noise, load with 50 N noise, seeded). The filter
+deflection at 200 Hz with 0.5 mm / 10 mm/s noise, load with 50 N noise, the actuator force
+(nil, no actuation) measured with 50 N noise, seeded) and the filter predicts with the
+measured load and actuator force, as the estimator node does by default (force_input
+measured). The filter
 runs with its default configuration (config/estimator.yaml defaults: nominal profile
 paper_loose_sand for Ms, Mss, Cs and the initial stiffness) on every soil: on all but the
 nominal soil its masses are wrong, as they would be on a vehicle.
@@ -49,7 +52,8 @@ from tyre_soil_ros.core.soil import identify  # noqa: E402
 #: Simulator defaults (config/simulator.yaml, core/noise.py).
 PLANT_DT_S = 1e-3
 SENSOR_RATE_HZ = 200.0
-NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0, 'pressure_kpa': 1.0}
+NOISE = {'position_m': 0.5e-3, 'velocity_mps': 0.01, 'load_n': 50.0, 'pressure_kpa': 1.0,
+         'actuator_force_n': 50.0}
 LOAD_N = 16_929.0
 LOAD_START_S = 0.5
 NOMINAL_PROFILE = 'paper_loose_sand'
@@ -63,6 +67,10 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
     then gets the measured pressure, low-passed as the node does (0.5 s, 1 kPa noise).
     """
     rng = np.random.default_rng(seed)
+    # The measured actuator force (nil: no actuation) that the node's default force_input
+    # (measured) predicts with: its own stream, so the other sensors' noise is that of the
+    # same seed without it.
+    force_rng = np.random.default_rng([seed, 1])
     plant = Plant(PlantConfig(soil=library[soils[0]], kind=kind))
     pressure_f = applied = None
     est = SoilStiffnessEKF(config or EstimatorConfig(soil=library[nominal]))
@@ -75,7 +83,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
     lo, hi = chi2_bounds(len(comps), 0.95)
     t_s, err, raw, k_rel, inside, nees_v, step_us = [], [], [], [], [], [], []
     initialised = False
-    last_load = 0.0
+    last_load = last_force = 0.0
     for i in range(n_steps):
         t = i * PLANT_DT_S
         if change_time_s is not None and t >= change_time_s - 1e-12 \
@@ -107,11 +115,12 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
             est.reset(wheel, defl, load_meas)
             initialised = True
         else:
-            est.predict(dt_f, last_load, 0.0)
+            est.predict(dt_f, last_load, last_force)
             est.update('wheel', wheel)
             est.update('deflection', defl)
         step_us.append((time.perf_counter() - start) * 1e6)
         last_load = load_meas
+        last_force = force_rng.normal(0.0, NOISE['actuator_force_n'])
         k_true = plant.soil_stiffness()
         e = est.estimate()
         t_s.append(t_next)
@@ -156,6 +165,7 @@ def run(library, soils, duration_s, change_time_s=None, seed=0, rate_hz=SENSOR_R
         'nees_time_average': anees, 'nees_time_average_bounds_95': [a_lo, a_hi],
         'nees_samples': int(k_n), 'nees_effective_samples': k_eff,
         'us_per_step': step_us, 'counters': dict(est.counters),
+        'mass_scale': float(est.x[7]), 'mass_scale_sigma': float(math.sqrt(est.P[7, 7])),
         'model_changes': est.reinit_reasons.get('persistent_rejection', 0),
         'reinits': {k: v for k, v in est.reinit_reasons.items() if k != 'persistent_rejection'},
     }
@@ -191,7 +201,11 @@ def main(argv=None):
     parser.add_argument('--seeds', type=int, default=0,
                         help='instead: the NEES share of the library rows over this many other '
                         'seeds (1000, 1001, ...), mean and runs at >= 90 %%')
+    parser.add_argument('--seed-offset', type=int, default=0,
+                        help='add this to every scenario\'s seed (the same table on other '
+                        'noise)')
     args = parser.parse_args(argv)
+    off = args.seed_offset
     library = load_profiles()
     tyre = PlantConfig(soil=library[NOMINAL_PROFILE]).tyre
     if args.seeds:
@@ -203,17 +217,18 @@ def main(argv=None):
         if z0 >= tyre.radius_m:
             skipped.append((name, z0))
             continue
-        rows.append(('library', run(library, (name,), duration, seed=len(rows))))
+        rows.append(('library', run(library, (name,), duration, seed=off + len(rows))))
     change = run(library, ('paper_dense_sand', 'paper_loose_sand'),
-                 5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0, seed=99)
+                 5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0,
+                 seed=off + 99)
     rows.append(('terrain change', change))
     change_1k = run(library, ('paper_dense_sand', 'paper_loose_sand'),
                     5.0 if args.quick else 8.0, change_time_s=2.5 if args.quick else 4.0,
-                    seed=98, rate_hz=1000.0)
+                    seed=off + 98, rate_hz=1000.0)
     rows.append(('terrain change 1 kHz', change_1k))
     # Pressure plant: the CTIS deflates 276 -> 150 kPa from 3 s (10 kPa/s), so K_soil follows
     # the growing contact patch (a slow change the random walk tracks, no model change).
-    deflate = run(library, ('paper_loose_sand',), 10.0 if args.quick else 20.0, seed=97,
+    deflate = run(library, ('paper_loose_sand',), 10.0 if args.quick else 20.0, seed=off + 97,
                   kind='pressure', setpoint_kpa=lambda t: 276.0 if t < 3.0 else 150.0)
     rows.append(('pressure plant, deflation', deflate))
 

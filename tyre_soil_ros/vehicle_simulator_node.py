@@ -9,7 +9,9 @@ so every wheel publishes its usual topics (``sensors/*``, ``ground_truth/*``, it
 each wheel by its route position, the loads with their transfer, the speed, and the tyre
 pressures as the shared compressor allows. This node publishes the vehicle's own topics
 (``vehicle/speed``, ``vehicle/distance``, ``vehicle/compressor/reserve``,
-``vehicle/wheel_states``, at ``vehicle_rate_hz`` of simulated time) and /diagnostics.
+``vehicle/wheel_states``, at ``vehicle_rate_hz`` of simulated time) and /diagnostics, and
+with ``publish_clock`` the one ``/clock`` of the process (after every batch; the wheels'
+samples are stamped in the same simulated time but their nodes publish no /clock).
 
     vehicle_simulator --ros-args -p route_file:=my_route.yaml -p publish_clock:=true
 """
@@ -26,15 +28,14 @@ from .core.profiles import LOOP_SOIL
 from .core.vehicle_sim import passive_pressures
 from .loop.vehicle_simulator import VehicleSimulatorLoop, WallLock
 from .ros_params import ParameterSet
-from .core.profiles import load_library
-from .schemas.vehicle_simulator import (load_vehicle_and_route, SCHEMA, substitutes,
-                                        wheel_parameters)
+from .schemas.vehicle_simulator import load_vehicle_and_route, SCHEMA, wheel_parameters
 from .simulator_node import SimulatorNode
 from .vehicle_host import wheel_namespace
 
-#: The soil a wheel's plant is built on before the route's soil is set: the pressure plant
-#: cannot be built on a soil as stiff as a road (heavy_clay_wes_25: Ks > 1e14 N/m at the
-#: 1 mm patch of an unloaded tyre), only switched to it once loaded (doc/vehicle_nodes.md).
+#: The soil a wheel's plant is built on before the route's soil is set (once the wheel
+#: carries its load): a firm soil's stiffness at the 1 mm patch of an unloaded tyre can
+#: exceed the plant's 1e14 N/m bound (heavy_clay_wes_25: 4.7e17 N/m) where the loaded
+#: patch's does not (doc/vehicle_simulator.md).
 CONSTRUCTION_SOIL = LOOP_SOIL
 
 
@@ -46,7 +47,6 @@ class VehicleSimulatorNode(Node):
         self.params = ParameterSet(self, SCHEMA)
         v = self.params.values
         vehicle, route = load_vehicle_and_route(v)
-        plant_soils = substitutes(v, load_library())
         # Every tyre starts at the rated pressure of its static load: the offline drive's
         # passive pressures (core/vehicle_sim.py), so the runs start alike.
         start = passive_pressures(vehicle)
@@ -55,12 +55,13 @@ class VehicleSimulatorNode(Node):
             for i, wheel in enumerate(vehicle.wheels):
                 overrides = [Parameter(k, value=x) for k, x in
                              wheel_parameters(v, i, CONSTRUCTION_SOIL, start[wheel]).items()]
+                # Stamped in simulated time, but /clock is this node's (one publisher).
                 self.wheel_nodes[wheel] = SimulatorNode(
-                    namespace=wheel_namespace(wheel), parameter_overrides=overrides,
-                    context=self.context)
+                    clock_topic=False, namespace=wheel_namespace(wheel),
+                    parameter_overrides=overrides, context=self.context)
             self.loop = VehicleSimulatorLoop(
                 vehicle, route, {w: n.loop for w, n in self.wheel_nodes.items()},
-                v['route_start_s'], plant_soils)
+                v['route_start_s'])
             self.loop.settle()
             for wheel, soil in self.loop.soils_now().items():
                 self._set_soil(wheel, soil)
@@ -79,6 +80,9 @@ class VehicleSimulatorNode(Node):
             ('reserve', itf.VEHICLE_RESERVE), ('wheels', itf.VEHICLE_WHEEL_STATES),
             ('diagnostics', itf.DIAGNOSTICS))}
         self._frame = frame
+        if v['publish_clock']:
+            self._pub['clock'] = itf.publisher(self, itf.CLOCK)
+            self._clock_msg = itf.CLOCK.type()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(v['update_period_s'], self._on_timer, clock=steady)
         self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics, clock=steady)
@@ -126,6 +130,9 @@ class VehicleSimulatorNode(Node):
         for node in self.wheel_nodes.values():
             node.advance(n)
         self.loop.advanced(n)
+        if 'clock' in self._pub:           # after every wheel's samples of the batch
+            self._clock_msg.clock = conv.ns_to_stamp(self._now_ns())
+            self._pub['clock'].publish(self._clock_msg)
         self._next_publish -= n
         if self._next_publish <= 0:
             self._next_publish = self._every

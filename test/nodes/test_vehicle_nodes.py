@@ -67,7 +67,7 @@ def test_the_vehicle_simulator_hosts_every_wheel_in_its_namespace(domain_id):
             assert names == ['/vehicle_simulator'] + [f'/wheel_{w}/simulator'
                                                       for w in WHEELS]
             wheel = node.wheel_nodes['rl']
-            # On the road (heavy_clay_wes_25), which the plant runs as its substitute.
+            # On the road (the route's lean_clay_wes_22, the plant's own soil).
             assert wheel.get_parameter('soil_profile').value == 'lean_clay_wes_22'
             assert wheel.get_parameter('paused').value is True
 
@@ -124,6 +124,59 @@ def test_the_vehicle_planner_commands_every_wheel_on_its_own_topic(domain_id):
             ctx.close()
 
 
+def test_the_vehicle_planner_refuses_a_loosening_over_the_service_while_moving(domain_id):
+    from rcl_interfaces.srv import SetParameters
+    from tyre_soil_ros.vehicle_planner_node import VehiclePlannerNode
+    ctx = Context(domain_id)
+    with Peer(domain_id) as peer:
+        speed = peer.node.create_publisher(itf.VEHICLE_SPEED.type, itf.VEHICLE_SPEED.name,
+                                           itf.VEHICLE_SPEED.qos)
+        client = peer.node.create_client(SetParameters, '/vehicle_planner/set_parameters')
+        try:
+            # A speed stays fresh for 10 s: a test process stalled by a busy machine must not
+            # turn "moving" into "speed stale" (the rule itself: test_vehicle_loops.py).
+            node = VehiclePlannerNode(context=ctx.context, parameter_overrides=[
+                Parameter('speed_timeout_s', value=10.0)])
+            ctx.add(node.nodes)
+            loop = node.loop
+
+            def drive(mps):
+                def sent():
+                    speed.publish(conv.make_speed(conv.ns_to_stamp(node.now_ns()),
+                                                  'base_link', mps))
+                    return loop.speed_mps == mps
+                assert ctx.spin(peer, sent, 30.0)
+
+            def request(**values):
+                assert ctx.spin(peer, client.service_is_ready, 30.0)
+                future = client.call_async(SetParameters.Request(parameters=[
+                    Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
+                assert ctx.spin(peer, future.done, 30.0)
+                return future.result().results[0]
+
+            def status():
+                return {kv.key: kv.value for kv in node.diagnostic_status().values}
+            drive(20.0)
+            result = request(max_deflection_ratio=0.5)
+            assert not result.successful
+            assert result.reason.startswith('refused: loosening a safety limit while the '
+                                            'vehicle moves at 20.00 m/s')
+            assert 'max_deflection_m 0.0762125 -> 0.108875 (loosened)' in result.reason
+            assert node.get_parameter('max_deflection_ratio').value == 0.35
+            assert status()['rejected_loosen_while_moving'] == '1'
+            assert request(max_deflection_ratio=0.3).successful          # tighter
+            assert loop.model.limits.max_deflection_ratio == 0.3
+            assert loop.planner.model is loop.model
+            drive(0.0)
+            assert request(max_deflection_ratio=0.5).successful          # at standstill
+            values = status()
+            assert values['limit_tightenings'] == '1' and values['limit_loosenings'] == '1'
+            assert values['last_limit_loosening'] == ('max_deflection_m 0.065325 -> 0.108875 '
+                                                      '(loosened) at speed 0.00 m/s')
+        finally:
+            ctx.close()
+
+
 def test_a_bad_route_file_stops_bringup_naming_file_and_key(tmp_path, capsys):
     bad = tmp_path / 'gap.yaml'
     bad.write_text("""\
@@ -143,6 +196,28 @@ speed_profile:
     assert bringup_main(['--vehicle', str(missing)]) == 2
     err = capsys.readouterr().err
     assert str(missing) in err and 'axles' in err
+
+
+def test_bringup_vehicle_options_name_what_is_wrong(tmp_path, capsys):
+    from tyre_soil_ros.bringup import vehicle_commands
+    planner = tmp_path / 'planner.yaml'
+    planner.write_text('vehicle_planner:\n  ros__parameters: {preview: false}\n')
+    for args, text in (
+            (['--vehicle', 'feda_4x4', '--actuation', 'force'], 'not force'),
+            (['--vehicle', 'feda_4x4', '--mode', 'paper'], 'no PID controller'),
+            (['--vehicle', 'feda_4x4', '--params-file', f'planner={planner}'],
+             'NODE one of vehicle_simulator, estimator, vehicle_planner')):
+        with pytest.raises(SystemExit) as exc:
+            bringup_main(args)
+        assert exc.value.code == 2 and text in capsys.readouterr().err
+    commands = vehicle_commands('feda_4x4', params_files={'vehicle_planner': str(planner)})
+    cmd = commands['vehicle_planner']
+    # The file first, then bringup's own choices (-p preview:=true overrides the file's).
+    assert cmd.index(str(planner)) < cmd.index('preview:=true')
+    assert list(vehicle_commands('feda_4x4', passive=True)) == ['vehicle_simulator',
+                                                                'estimator']
+    with pytest.raises(ValueError, match="params file of 'planner'"):
+        vehicle_commands('feda_4x4', params_files={'planner': str(planner)})
 
 
 def test_the_host_reads_the_sections_of_a_namespaced_node(tmp_path):

@@ -13,10 +13,12 @@ run at half real time on a loaded machine):
   is ever commanded below its p_min(v) at the vehicle's speed and its load.
 """
 
+import bisect
 import os
 
 import pytest
 from ros_helpers import NodeProcess, Peer
+from test_integration_loop import two_machines  # noqa: F401 - the fixture (network namespaces)
 
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.core.mobility import admissible_interval, MobilityModel
@@ -38,9 +40,9 @@ def _stamp(msg):
 class Drive:
     """bringup --vehicle as a process and a Peer recording every wheel's topics."""
 
-    def __init__(self, domain_id, tmp_path, route, start_s, preview=True):
+    def __init__(self, domain_id, tmp_path, route, start_s, preview=True, extra=()):
         args = ['--vehicle', 'feda_4x4', '--route', route, '--route-start', str(start_s),
-                '--sim-time', '--log-dir', str(tmp_path / 'logs')]
+                '--sim-time', '--log-dir', str(tmp_path / 'logs'), *extra]
         if not preview:
             args.append('--no-preview')
         self.proc = NodeProcess('bringup', args, domain_id=domain_id,
@@ -145,15 +147,22 @@ def test_demo_route_speed_up_never_commands_below_the_speed_limit(domain_id, tmp
     states = data['wheel_states']
     assert speeds and states
     checked = 0
+    times = [drive.route_time(m) for m in states]
     for w in WHEELS:
+        i_w = list(states[0].name).index(w)
         for cmd in data[f'{w}_command']:
             t = drive.route_time(cmd)
-            # The speed and the load at the command's time (the latest published before it).
+            # The speed at the command's time (the latest published before it; the planner
+            # adds its 5 km/h margin for a speed that rises meanwhile).
             v = max((s for s in speeds if s[0] <= t), default=None)
-            st = [m for m in states if drive.route_time(m) <= t]
-            if v is None or not st:
+            i = bisect.bisect_right(times, t)
+            if v is None or i == 0:
                 continue
-            load = st[-1].effort[list(st[-1].name).index(w)]
+            # The load: the route's acceleration is constant between its speed points, so
+            # the load is constant but for steps there. vehicle/wheel_states comes at 10 Hz,
+            # the planner's sensors/load at 50 Hz: where a step falls between the states
+            # around t, the load at t is one of theirs (the lower one is the bound).
+            load = min(m.effort[i_w] for m in states[i - 1:i + 1])
             lower = admissible_interval(model, load, v[1] * 3.6)[0]
             # The planner knows the load only as measured (sensors/load, sigma 50 N): p_min
             # goes as F^(1/0.657) (doc/planner.md), so 3 sigma of load is this much p_min.
@@ -218,3 +227,154 @@ def test_a_bad_vehicle_file_stops_the_vehicle_simulator_naming_file_and_key(doma
     out = log.read_text()
     assert code == 1, out[-2000:]
     assert 'FATAL' in out and str(bad) in out and 'position_m' in out, out[-2000:]
+
+
+def _parameters(peer, node, names, timeout_s):
+    """{name: value} of a remote node's parameters (GetParameters service)."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    client = peer.node.create_client(GetParameters, f'{node}/get_parameters')
+    assert peer.spin_until(client.service_is_ready, timeout_s), f'{node} has no service'
+    future = client.call_async(GetParameters.Request(names=list(names)))
+    assert peer.spin_until(future.done, timeout_s), f'{node}: no answer'
+    return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
+
+
+def test_bringup_vehicle_takes_every_process_params_file_and_one_process_publishes_clock(
+        domain_id, tmp_path):
+    from ros_helpers import START_TIMEOUT_S
+    files = {
+        'vehicle_simulator': 'vehicle_simulator:\n  ros__parameters:\n'
+                             '    vehicle_rate_hz: 5.0\n',
+        'estimator': 'estimator:\n  ros__parameters:\n    publish_rate_hz: 20.0\n'
+                     '/wheel_rl/estimator:\n  ros__parameters:\n    publish_rate_hz: 25.0\n',
+        'vehicle_planner': 'vehicle_planner:\n  ros__parameters:\n'
+                           '    max_deflection_ratio: 0.3\n    preview_margin_s: 7.5\n'
+                           '    preview: false\n',
+    }
+    args = ['--vehicle', 'feda_4x4', '--route', 'demo_route', '--route-start', '30',
+            '--sim-time', '--log-dir', str(tmp_path / 'logs')]
+    for node, text in files.items():
+        path = tmp_path / f'{node}.yaml'
+        path.write_text(text)
+        args += ['--params-file', f'{node}={path}']
+    proc = NodeProcess('bringup', args, domain_id=domain_id,
+                       log_path=str(tmp_path / 'bringup.log'))
+    with Peer(domain_id) as peer:
+        cmd = peer.collect(*itf.wheel_topic('/wheel_rr', itf.PRESSURE_COMMAND))
+        loads = [itf.wheel_topic(f'/wheel_{w}', itf.LOAD_SENSOR).name for w in WHEELS]
+        proc.start()
+        try:
+            # Every process up: the planner commanding, every wheel simulator publishing.
+            assert peer.spin_until(lambda: cmd and all(peer.node.count_publishers(t) == 1
+                                                       for t in loads), START_TIMEOUT_S), \
+                open(proc.log_path).read()[-2000:]
+            # Each process took its own file (the estimator's per-wheel section too) ...
+            assert _parameters(peer, '/vehicle_simulator', ['vehicle_rate_hz'],
+                               30.0) == {'vehicle_rate_hz': 5.0}
+            assert _parameters(peer, '/wheel_fl/estimator', ['publish_rate_hz'],
+                               30.0) == {'publish_rate_hz': 20.0}
+            assert _parameters(peer, '/wheel_rl/estimator', ['publish_rate_hz'],
+                               30.0) == {'publish_rate_hz': 25.0}
+            # ... and bringup's own choices override it (preview on: no --no-preview).
+            assert _parameters(peer, '/vehicle_planner', [
+                'max_deflection_ratio', 'preview_margin_s', 'preview'], 30.0) == {
+                'max_deflection_ratio': 0.3, 'preview_margin_s': 7.5, 'preview': True}
+            # One /clock: the vehicle simulator's, none of its four wheels' (their other
+            # publishers are discovered above, from the same participant).
+            assert peer.spin_until(lambda: peer.node.count_publishers('/clock'), 30.0)
+            clocks = peer.node.get_publishers_info_by_topic('/clock')
+            assert [(i.node_namespace, i.node_name) for i in clocks] == [
+                ('/', 'vehicle_simulator')], clocks
+        finally:
+            proc.stop()
+
+
+def test_bringup_vehicle_passive_holds_every_tyre_at_its_starting_pressure(
+        domain_id, tmp_path):
+    """--actuation none: no planner, no command on any wheel; the tyres stay at the rated
+    pressure of their static load (core.vehicle_sim.passive_pressures) while the vehicle
+    brakes onto the loose sand (route time 30-44 s)."""
+    from tyre_soil_ros.core.vehicle_sim import passive_pressures
+    drive = Drive(domain_id, tmp_path, 'demo_route', 30.0, extra=['--actuation', 'none'])
+    commands = [drive.data[f'{w}_command'] for w in WHEELS]
+    try:
+        drive.run_until(44.0, timeout_s=240)
+        names = {n for n, _ in drive.peer.node.get_node_names_and_namespaces()}
+        publishers = [drive.peer.node.count_publishers(f'/wheel_{w}/command/tyre_pressure')
+                      for w in WHEELS]
+    finally:
+        drive.close()
+    assert 'vehicle_planner' not in names and 'vehicle_simulator' in names
+    assert publishers == [0] * 4 and not any(commands)
+    expected = passive_pressures(load_vehicle())
+    states = drive.data['wheel_states']
+    assert len(states) > 50                           # 10 Hz over 14 s of simulated time
+    for msg in states:
+        for w, pa in zip(msg.name, msg.position):
+            assert pa / 1e3 == pytest.approx(expected[w], abs=1e-9), (w, pa)
+    # The soil did change under the front axle (400 m at 42.2 s).
+    assert drive.data['distance'][-1].vector.x > 400.0
+
+
+#: The probe of the two-machine test: counts messages on wheel topics (namespaced names of
+#: documented topics) until each has ``need`` or ``timeout`` s pass; prints 'TOPIC COUNT'.
+VEHICLE_PROBE = """\
+import sys, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from tyre_soil_ros import interfaces as itf
+timeout, need = float(sys.argv[1]), int(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('vehicle_probe')
+counts = {}
+for arg in sys.argv[3:]:
+    ns, topic = arg.split(':')
+    spec = itf.wheel_topic(ns, getattr(itf, topic))
+    counts[spec.name] = 0
+    node.create_subscription(spec.type, spec.name,
+                             lambda _m, n=spec.name: counts.__setitem__(n, counts[n] + 1),
+                             spec.qos)
+executor = SingleThreadedExecutor()
+executor.add_node(node)
+deadline = time.monotonic() + timeout
+while time.monotonic() < deadline and min(counts.values()) < need:
+    executor.spin_once(timeout_sec=0.05)
+for name, n in counts.items():
+    print(name, n)
+"""
+
+
+def test_the_vehicle_on_two_machines_over_veth(domain_id, two_machines,  # noqa: F811
+                                               tmp_path):
+    """The vehicle simulator on machine A; the wheels' estimators and the vehicle planner
+    on machine B (two network namespaces, a veth pair, UDP discovery across it). A probe on
+    A sees, for every wheel, B's estimate (from A's sensors) and B's pressure command (from
+    A's pressures and B's estimates): 20 commands are 2 s of the planner's 10 Hz."""
+    import subprocess
+    import sys
+    from ros_helpers import ros_env, START_TIMEOUT_S
+    from tyre_soil_ros.bringup import Loop, vehicle_commands
+    a, b = two_machines
+    env = ros_env(domain_id, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+    commands = vehicle_commands('feda_4x4', 'demo_route', route_start_s=30.0)
+    procs = {name: ['ip', 'netns', 'exec', a if name == 'vehicle_simulator' else b, *cmd]
+             for name, cmd in commands.items()}
+    probe = tmp_path / 'vehicle_probe.py'
+    probe.write_text(VEHICLE_PROBE)
+    topics = [f'/wheel_{w}:{t}' for w in WHEELS
+              for t in ('PRESSURE_COMMAND', 'ESTIMATE_SINKAGE')]
+    loop = Loop(procs, env=env, log_dir=str(tmp_path / 'netns')).start()
+    try:
+        out = subprocess.run(['ip', 'netns', 'exec', a, sys.executable, str(probe),
+                              str(START_TIMEOUT_S), '20', *topics],
+                             env=env, capture_output=True, text=True,
+                             timeout=START_TIMEOUT_S + 60)
+        failed = loop.failed()
+    finally:
+        loop.stop()
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert not failed, f'{failed} exited; logs in {tmp_path / "netns"}'
+    counts = dict(line.split() for line in out.stdout.split('\n') if line.strip())
+    assert len(counts) == 8, out.stdout
+    assert all(int(n) >= 20 for n in counts.values()), out.stdout
