@@ -11,7 +11,8 @@ EXECUTORS = ('events', 'single')
 
 #: The parameter every node declares in its schema.
 EXECUTOR_PARAM = Param('executor', 'events', 'Executor that spins the node: events (rclpy '
-                       'EventsExecutor driven by spin_once) or single (SingleThreadedExecutor)',
+                       'EventsExecutor, dispatching 0.1 s of events per call) or single '
+                       '(SingleThreadedExecutor, spin_once)',
                        choices=EXECUTORS, read_only=True)
 
 
