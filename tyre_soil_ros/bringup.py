@@ -48,9 +48,19 @@ _PR_SET_PDEATHSIG = 1
 
 def _child_setup():
     """In the child before exec: its own session (signals to bringup's terminal group do
-    not reach it twice), and SIGTERM when bringup dies, so that even a killed bringup
-    leaves no node behind (Linux prctl PR_SET_PDEATHSIG; ignored elsewhere)."""
+    not reach it twice), SIGINT ignored until the node installs its own handler, and
+    SIGTERM when bringup dies, so that even a killed bringup leaves no node behind (Linux
+    prctl PR_SET_PDEATHSIG; ignored elsewhere).
+
+    SIGINT ignored from exec on: a SIGINT landing in a new interpreter before the node's
+    entry point has run (interpreter start-up and ``site``, 20-80 ms here, seconds on a busy
+    machine) would end it with -2 or a KeyboardInterrupt traceback. An ignored disposition
+    survives exec, CPython keeps it (it installs its KeyboardInterrupt handler only over
+    SIG_DFL), and the entry point's handler replaces it (:mod:`tyre_soil_ros.entry`).
+    :meth:`Loop.stop` repeats its SIGINT until the node exits, so a node stopped that early
+    still gets one it sees."""
     os.setsid()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):
@@ -108,6 +118,10 @@ def node_command(node, params=None, namespace='', params_file=None):
     return cmd
 
 
+#: Period of the repeated SIGINT of :meth:`Loop.stop` (s).
+RESEND_S = 0.2
+
+
 class Loop:
     """The running loop: one process per node, stopped together."""
 
@@ -140,14 +154,18 @@ class Loop:
         return [n for n, p in self.processes.items() if p.poll() is not None]
 
     def stop(self, timeout=5.0):
-        """SIGINT in reverse start order; kill each group that outlives ``timeout``."""
+        """SIGINT in reverse start order; kill each group that outlives ``timeout``.
+
+        The SIGINT is repeated every ``RESEND_S`` until the process exits: a node started
+        moments ago may still ignore it (:func:`_child_setup`); the nodes take any number."""
         codes = {}
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
-            if proc.poll() is None:
+            deadline = time.monotonic() + timeout
+            while proc.poll() is None and time.monotonic() < deadline:
                 try:
                     os.killpg(proc.pid, signal.SIGINT)
-                    proc.wait(timeout)
+                    proc.wait(min(RESEND_S, max(deadline - time.monotonic(), 0.0)))
                 except (subprocess.TimeoutExpired, ProcessLookupError):
                     pass
             try:
@@ -344,6 +362,13 @@ def build_parser():
 
 
 def main(argv=None):
+    stop = []
+    # First, so that a Ctrl-C while the commands are made ends bringup with 0, not a
+    # traceback. Both set explicitly: a process started in the background of a
+    # non-interactive shell inherits SIGINT ignored, and Python then keeps it ignored
+    # (Ctrl-C would do nothing).
+    signal.signal(signal.SIGTERM, lambda *_: stop.append('SIGTERM'))
+    signal.signal(signal.SIGINT, lambda *_: stop.append('SIGINT'))
     parser = build_parser()
     args = parser.parse_args(argv)
     files = {}
@@ -368,11 +393,8 @@ def main(argv=None):
     except (FileNotFoundError, ValueError) as exc:
         print(f'bringup: error: {exc}', file=sys.stderr)
         return 2
-    stop = []
-    # Both set explicitly: a process started in the background of a non-interactive shell
-    # inherits SIGINT ignored, and Python then keeps it ignored (Ctrl-C would do nothing).
-    signal.signal(signal.SIGTERM, lambda *_: stop.append('SIGTERM'))
-    signal.signal(signal.SIGINT, lambda *_: stop.append('SIGINT'))
+    if stop:
+        return 0                        # stopped before any node was started
     loop = Loop(commands, log_dir=args.log_dir).start()
     print(f'bringup: started {", ".join(commands)}'
           + (f' in {args.namespace}' if args.namespace else '') + ' (Ctrl-C to stop)',

@@ -10,7 +10,7 @@ import subprocess
 import time
 
 import pytest
-from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
+from ros_helpers import NodeProcess, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S
 
 from tyre_soil_ros import interfaces as itf
 
@@ -47,20 +47,80 @@ def test_two_sigints_50_ms_apart_exit_0(node, domain_id, tmp_path):
     assert code == 0, log.read_text()[-2000:]
 
 
-@pytest.mark.parametrize('delay_s', [0.05, 0.4])
-def test_sigint_while_starting_up_exits_0(delay_s, domain_id, tmp_path):
-    """Signals that land during the imports or the node's construction (0.05 s and 0.4 s
-    after exec; the imports take about 0.5-0.8 s), twice."""
+def _caught(pid, sig):
+    """Whether process ``pid`` has a handler for ``sig`` (SigCgt of /proc/<pid>/status)."""
+    with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+        mask = next(int(line.split()[1], 16) for line in stream if line.startswith('SigCgt:'))
+    return bool(mask >> (sig - 1) & 1)
+
+
+def _has_open(pid, directory):
+    """Whether process ``pid`` has a file under ``directory`` open."""
+    fds = f'/proc/{pid}/fd'
+    for fd in os.listdir(fds):
+        try:
+            if os.readlink(os.path.join(fds, fd)).startswith(directory + os.sep):
+                return True
+        except OSError:
+            pass                        # closed meanwhile
+    return False
+
+
+#: Points of a node's start-up the test can see from outside, and what follows them.
+STARTUP_POINTS = {
+    # The entry point's handlers are in place (SIGTERM caught: CPython catches only SIGINT
+    # by itself): the imports of rclpy, numpy, scipy and filterpy follow (0.4-0.9 s of CPU,
+    # bench/bench_startup.py).
+    'imports': lambda proc: _caught(proc.proc.pid, signal.SIGTERM),
+    # rclpy.init has run (it opens the node's log file in ROS_LOG_DIR): the node is built
+    # next (parameters, soil library, filter, publishers and subscriptions).
+    'construction': lambda proc: _has_open(proc.proc.pid, proc.env['ROS_LOG_DIR']),
+}
+
+
+@pytest.mark.parametrize('point', STARTUP_POINTS)
+def test_sigint_while_starting_up_exits_0(point, domain_id, tmp_path):
+    """Two SIGINTs 50 ms apart that land during the imports or the node's construction: the
+    test waits (polling /proc every millisecond) for the start-up point, then signals.
+
+    Not tested, because no code of the package can run there: a SIGINT before the entry
+    point's first instruction (interpreter start-up and ``site``, 40-80 ms on this machine
+    with light load, doc/robustness.md) ends a node started from a shell with -2 or a
+    KeyboardInterrupt traceback; bringup starts its nodes with SIGINT ignored until their
+    handlers are in place (test_a_loop_stopped_as_it_starts_exits_0)."""
     log = tmp_path / 'estimator.log'
-    proc = NodeProcess('estimator', domain_id=domain_id, log_path=str(log)).start()
+    proc = NodeProcess('estimator', domain_id=domain_id, log_path=str(log),
+                       env={'ROS_LOG_DIR': str(tmp_path / 'ros_log')}).start()
     try:
-        time.sleep(delay_s)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not STARTUP_POINTS[point](proc) and proc.alive() and \
+                time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert proc.alive() and STARTUP_POINTS[point](proc), \
+            f'start-up point {point!r} not seen; ' + log.read_text()[-2000:]
         # A signal noted during the imports ends the process once they are done: it exits
         # within a start-up (25 s measured at a load average of 15), not at once.
         code = _double_sigint(proc, timeout=START_TIMEOUT_S)
     finally:
         proc.stop()
     assert code == 0, log.read_text()[-2000:]
+    assert 'Traceback' not in log.read_text()
+
+
+def test_a_loop_stopped_as_it_starts_exits_0(domain_id, tmp_path):
+    """``Loop.stop`` (bringup's Ctrl-C) the moment the three nodes were started: its SIGINT
+    lands while their interpreters start, before any code of the package runs. The nodes
+    were started with SIGINT ignored and the stop repeats it until they exit: every node
+    exits 0 (with the signal's default action there, -2 or a traceback from ``site``)."""
+    from tyre_soil_ros.bringup import Loop, loop_commands
+    loop = Loop(loop_commands(), env=ros_env(domain_id), log_dir=str(tmp_path / 'loop'))
+    loop.start()
+    # Each node ends once its imports are done: within a start-up.
+    codes = loop.stop(timeout=START_TIMEOUT_S)
+    logs = {name: (tmp_path / 'loop' / f'{name}.log').read_text() for name in codes}
+    failed = {name: text[-1500:] for name, text in logs.items() if codes[name] != 0}
+    assert not failed, (codes, failed)
+    assert not any('Traceback' in text for text in logs.values()), logs
 
 
 def _children(pid):
