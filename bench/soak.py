@@ -5,8 +5,13 @@ must stay flat (issue 8; ``make soak``).
     .venv/bin/python bench/soak.py --runs 2 --duration 120 --interval 2
     .venv/bin/python bench/soak.py --runs 0 --duration 600   # loop only
 
-Part 1 runs ``python -m pytest test/test_integration_loop.py`` ``--runs`` times and counts
-the runs that fail (each run's exit code and wall time are recorded).
+Part 1 runs ``python -m pytest test/system/test_integration_loop.py`` (or the ``--tests``
+given) ``--runs`` times and counts the runs that fail (each run's exit code, wall time and
+the load average before and after it are recorded). ``--hog`` keeps one core busy with a
+CPU hog (a Python busy loop) meanwhile, as the suite's soak under load does:
+
+    .venv/bin/python bench/soak.py --runs 20 --duration 0 --hog \
+        --tests test/system/test_robustness_faults.py --result soak_faults
 
 Part 2 starts the loop as ``bringup`` does (three processes; ``--soil``, ``--plant``,
 ``--actuation``, ``--scenario``) for ``--duration`` seconds and samples every node's resident
@@ -37,6 +42,10 @@ from common import machine_info, REPO, table, write_result   # also puts REPO on
 from tyre_soil_ros.bringup import Loop, loop_commands
 
 
+#: The suite a soak run runs by default: the closed loop's integration tests.
+SUITE = 'test/system/test_integration_loop.py'
+
+
 def env_for(domain_id):
     env = dict(os.environ)
     env.setdefault('PYTHONPATH', REPO)
@@ -53,25 +62,28 @@ def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def run_suite(runs, stop_on_failure, log_dir, stop, on_run=None):
-    """The integration suite ``runs`` times; returns one row per run.
+def run_suite(runs, stop_on_failure, log_dir, stop, on_run=None, tests=(SUITE,)):
+    """The integration suite (or ``tests``) ``runs`` times; returns one row per run.
 
     ``stop`` (a list) non-empty ends the soak: a run in progress is interrupted (SIGINT to
     pytest) and not counted. ``on_run(rows)`` is called after every run (partial results).
     """
     rows = []
-    cmd = [sys.executable, '-m', 'pytest', 'test/test_integration_loop.py', '-q',
-           '-p', 'no:cacheprovider']
+    cmd = [sys.executable, '-m', 'pytest', *tests, '-q', '-rfE', '-p', 'no:cacheprovider']
     env = dict(os.environ, ROS_LOG_DIR=os.environ.get(
         'ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log')))
     for i in range(runs):
         if stop:
             break
         start = time.monotonic()
+        load_before = os.getloadavg()[0]
         log = os.path.join(log_dir, f'suite_{i + 1:03d}.log')
         with open(log, 'wb') as out:
+            # Each run's failed tests keep their node logs apart (test/conftest.py).
             proc = subprocess.Popen(cmd, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
-                                    env=env, preexec_fn=_default_sigint)
+                                    env=dict(env, TEST_FAILURE_DIR=os.path.join(
+                                        log_dir, f'failures_{i + 1:03d}')),
+                                    preexec_fn=_default_sigint)
             while proc.poll() is None:
                 if stop:
                     proc.send_signal(signal.SIGINT)
@@ -90,8 +102,11 @@ def run_suite(runs, stop_on_failure, log_dir, stop, on_run=None):
         with open(log, encoding='utf-8', errors='replace') as stream:
             summary = [line.strip() for line in stream if ' passed' in line or
                        ' failed' in line or ' error' in line][-1:] or ['(no summary)']
-        rows.append({'run': i + 1, 'exit_code': code, 'wall_s': wall, 'summary': summary[0]})
-        print(f'suite run {i + 1}/{runs}: exit {code}, {wall:.0f} s: {summary[0]}', flush=True)
+        load = (load_before, os.getloadavg()[0])
+        rows.append({'run': i + 1, 'exit_code': code, 'wall_s': wall, 'summary': summary[0],
+                     'load_average_before_after': load})
+        print(f'suite run {i + 1}/{runs}: exit {code}, {wall:.0f} s, load {load[0]:.1f} -> '
+              f'{load[1]:.1f}: {summary[0]}', flush=True)
         if on_run is not None:
             on_run(rows)
         if code != 0 and stop_on_failure:
@@ -183,6 +198,10 @@ def build_parser():
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--runs', type=int, default=50, help='integration suite runs (0: none)')
     p.add_argument('--stop-on-failure', action='store_true')
+    p.add_argument('--tests', nargs='+', default=[SUITE], metavar='PATH',
+                   help=f'what each suite run runs (pytest paths; default {SUITE})')
+    p.add_argument('--hog', action='store_true',
+                   help='keep one core busy with a CPU hog during the suite runs')
     p.add_argument('--duration', type=float, default=3600.0, help='closed-loop run, s (0: none)')
     p.add_argument('--interval', type=float, default=5.0, help='RSS sampling period, s')
     p.add_argument('--warmup', type=float, default=60.0,
@@ -214,8 +233,15 @@ def main(argv=None):
     def partial(rows):
         write_result(args.result, [], suite=rows, args=vars(args), commit=commit,
                      complete=False)
-    suite = run_suite(args.runs, args.stop_on_failure, log_dir, stop, partial) \
-        if args.runs > 0 else []
+    hog = subprocess.Popen([sys.executable, '-c', 'while True: pass']) \
+        if args.hog and args.runs > 0 else None
+    try:
+        suite = run_suite(args.runs, args.stop_on_failure, log_dir, stop, partial,
+                          args.tests) if args.runs > 0 else []
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
     failures = sum(1 for r in suite if r['exit_code'] != 0)
     loop_rows, samples, dead = ([], {}, [])
     if args.duration > 0 and not stop:
