@@ -12,6 +12,16 @@ load; wall time is what a restart waits for. DDS discovery and the first message
 this (bench_ros_loop.py, and the restart tests in test/test_robustness_faults.py). Each
 figure is the median of ``--repeats`` fresh processes.
 
+Before that, the window in which a Ctrl-C is out of the package's hands (``--no-guard`` to
+skip it): each node's executable is started as a shell starts it, and the time from the
+start to its entry point's signal handlers (SIGTERM caught in /proc/<pid>/status; CPython
+catches only SIGINT by itself) is polled every 0.5 ms. Until then a SIGINT ends the process
+with -2 or a KeyboardInterrupt traceback (interpreter start-up, ``site`` and the ROS wheels'
+``.pth`` hook, which re-executes the interpreter once when its environment variable is not set
+yet, as from a fresh shell); bringup starts its nodes with SIGINT ignored instead. Median and
+largest of ``--repeats``, from a fresh shell's environment and from an already prepared one
+(as bringup's and the tests' children get).
+
 Then the restart itself (``--restart``, on by default): the default loop (bringup's three
 nodes, pressure plant and actuation) runs until the controller answers; one node is killed
 (SIGKILL) and started again, and an in-process peer times, from the new process's start, its
@@ -57,6 +67,52 @@ print(json.dumps({'import_cpu_s': c1 - c0, 'import_wall_s': w1 - w0,
 '''
 
 
+#: The ROS wheels' .pth hook re-executes the interpreter once, with LD_LIBRARY_PATH, unless
+#: this variable is set (it sets it for the new interpreter, so children inherit it).
+BOOTSTRAPPED = '_ROS_WHEELS_BOOTSTRAP_COMPLETE'
+
+
+def _caught(pid, signum):
+    with open(f'/proc/{pid}/status', encoding='ascii') as stream:
+        mask = next(int(line.split()[1], 16) for line in stream if line.startswith('SigCgt:'))
+    return bool(mask >> (signum - 1) & 1)
+
+
+def measure_guard(node, repeats, domain_id):
+    """Seconds from the start of ``node``'s executable to its entry point's handlers."""
+    import signal
+    import time
+    exe = os.path.join(sys.prefix, 'bin', node)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
+    fresh = {k: v for k, v in env.items() if k not in (BOOTSTRAPPED, 'LD_LIBRARY_PATH')}
+    row = {'figure': f'{node}: exec to its signal handlers', 'node': node, 'unit': 's',
+           'repeats': repeats}
+    for label, child_env in (('fresh', fresh), ('prepared', env)):
+        times = []
+        for _ in range(repeats):
+            start = time.monotonic()
+            proc = subprocess.Popen([exe], env=child_env, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL, start_new_session=True)
+            try:
+                while proc.poll() is None:
+                    try:
+                        if _caught(proc.pid, signal.SIGTERM):
+                            times.append(time.monotonic() - start)
+                            break
+                    except (OSError, StopIteration):
+                        pass
+                    time.sleep(0.0005)
+            finally:
+                proc.kill()
+                proc.wait()
+        row[f'{label}_s'] = float(np.median(times)) if times else None
+        row[f'{label}_max_s'] = max(times) if times else None
+    row['value'] = row['fresh_s']
+    return row
+
+
 def measure(node, repeats, domain_id):
     params = os.path.join(REPO, 'config', f'{node}.yaml')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
@@ -77,6 +133,9 @@ def measure(node, repeats, domain_id):
 
 COLUMNS = [('figure', 'figure'), ('value', 'CPU s'), ('import_cpu_s', 'imports CPU'),
            ('construct_cpu_s', 'construct CPU'), ('wall_s', 'wall s')]
+GUARD_COLUMNS = [('figure', 'figure'), ('fresh_s', 'from a shell s (median)'),
+                 ('fresh_max_s', 'max s'), ('prepared_s', 'prepared env s (median)'),
+                 ('prepared_max_s', 'max s')]
 RESTART_COLUMNS = [('figure', 'figure'), ('value', 'closed loop s (median)'),
                    ('closed_max_s', 'max s'), ('first_output_s', 'first output s (median)'),
                    ('load', 'load average 1 min'), ('restarts', 'restarts')]
@@ -139,12 +198,21 @@ def main(argv=None):
                                                                          '93')))
     parser.add_argument('--no-restart', dest='restart', action='store_false',
                         help='only imports and construction')
+    parser.add_argument('--no-guard', dest='guard', action='store_false',
+                        help='skip the time to the signal handlers')
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     rows = [measure(node, repeats, args.domain) for node in NODES]
     info = machine_info()
     print(table(rows, COLUMNS, title=f'Node start-up, median of {repeats} ({info["cpus"]} '
                                      f'CPUs, load {info["load_average_1_5_15"]})'))
+    guard_rows = []
+    if args.guard:
+        guard_rows = [measure_guard(node, repeats, args.domain) for node in NODES]
+        print()
+        print(table(guard_rows, GUARD_COLUMNS, title='Start to the entry point\'s signal '
+                    'handlers (a SIGINT before them is not the package\'s), median of '
+                    f'{repeats}, load {os.getloadavg()[0]:.1f}'))
     restart_rows = []
     if args.restart:
         restart_rows = [measure_restart(node, 1 if args.quick else 3, args.domain)
@@ -156,7 +224,8 @@ def main(argv=None):
             if 'error' in row:
                 print(f'  {row["figure"]}: ERROR {row["error"]}')
     path = write_result('startup', rows, restart=restart_rows, columns=COLUMNS,
-                        restart_columns=RESTART_COLUMNS)
+                        restart_columns=RESTART_COLUMNS, guard=guard_rows,
+                        guard_columns=GUARD_COLUMNS)
     print(f'wrote {path}')
 
 
