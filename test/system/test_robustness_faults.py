@@ -159,6 +159,45 @@ def closed_for(watch, start, seconds, count):
             and watch.closed_since(start) >= count)
 
 
+#: The deflection-minus-sinkage error of a closed loop: -62 mm passive (41.6 - 103.7 mm,
+#: doc/controller.md), regulated to a tenth of that (mean of |error| over the last second of
+#: stamps; on a loaded machine late ticks of the simulator give short spikes).
+TAIL_ERROR_M = 6.2e-3
+
+
+def tail_error(watch, start):
+    """Mean |error| of the closed-loop answers in the last second of stamps since index
+    ``start`` (inf without any)."""
+    errors, last = [], None
+    for m in reversed(watch.state[start:]):
+        if m.position[STATE['safe_state']] != 0.0:
+            continue
+        last = stamp_ns(m) if last is None else last
+        if stamp_ns(m) <= last - NS:
+            break
+        errors.append(abs(m.position[STATE['error']]))
+    return float(np.mean(errors)) if errors else math.inf
+
+
+class Throttled:
+    """A wait condition evaluated at most every ``period_s`` of wall time (it scans the last
+    second of messages: per spin, it would slow a starved Peer down), remembered once true."""
+
+    def __init__(self, predicate, period_s=0.25):
+        self.predicate, self.period_s = predicate, period_s
+        self.start = time.monotonic()
+        self._next, self._true = self.start, False
+
+    def __call__(self):
+        if not self._true and time.monotonic() >= self._next:
+            self._next = time.monotonic() + self.period_s
+            self._true = bool(self.predicate())
+        return self._true
+
+    def waited_s(self):
+        return time.monotonic() - self.start
+
+
 def holds_since_last_answer(watch, start):
     """Safe-state messages after the last closed-loop one (since index ``start``)."""
     return len(watch.state) - 1 - max(watch.last_closed, start - 1)
@@ -196,9 +235,19 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
             # a fifth of the nominal 1000; 60 s is twelve times the 5 s).
             alive_or_fail(peer, loop, lambda: closed_for(w, n0, 5.0, 200), 60.0,
                           '5 s and 200 closed-loop commands', w)
+            # And the error regulated (checked below on the same messages). On a loaded
+            # machine the chain's latency (two Python relays, a simulator whose ticks stall)
+            # can exceed the force loop's delay margin for a while, and the wheel swings until
+            # the nodes get the CPU back: seen, 6 s of the estimator re-initialising with its
+            # stiffness at its clamp after the loop closed, the error still 10.7 mm at 5 s.
+            # Waited for, 60 s more (twelve times the 5 s); asserted below.
+            settled = Throttled(lambda: tail_error(w, n0) < TAIL_ERROR_M)
+            peer.spin_until(lambda: settled() or bool(loop.failed()), 60.0)
+            print(f'30 % drop: waited {settled.waited_s():.1f} s after 5 s of closed loop for '
+                  f'the error to be regulated ({tail_error(w, n0) * 1e3:.1f} mm)')
+            n1 = len(w.state)            # the window checked below ends where it settled
             relay = w.diag.fresh(peer, 'relay_sensors')
             ctl = w.diag.fresh(peer, 'controller')
-            n1 = len(w.state)
             # Duplicated and reordered estimates (20 % each) for 2 s: still closed.
             set_params(peer, 'relay_estimates', duplicate=0.2, reorder=0.2)
             alive_or_fail(peer, loop, lambda: closed_for(w, n1, 2.0, 150), 60.0,
@@ -256,11 +305,9 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
         assert min(abs(error - (dv - sv)) for sv, dv in pairs) < 1e-12, (error, pairs)
         checked += 1
     assert checked > 0.8 * len(closed), f'only {checked} of {len(closed)} commands checked'
-    # The loop is closed: the deflection-minus-sinkage error, -62 mm passive (41.6 - 103.7
-    # mm, doc/controller.md), is regulated to a tenth of that over the last second (mean of
-    # |error|; on a loaded machine late ticks of the simulator give short spikes).
+    # The loop is closed: the error is regulated (TAIL_ERROR_M) over the last second.
     tail = [m.position[STATE['error']] for m in closed if stamp_ns(m) > stamps[-1] - NS]
-    assert np.mean(np.abs(tail)) < 6.2e-3, f'error {np.mean(np.abs(tail)) * 1e3:.1f} mm'
+    assert np.mean(np.abs(tail)) < TAIL_ERROR_M, f'error {np.mean(np.abs(tail)) * 1e3:.1f} mm'
     assert ctl['safe_state'] == 'False'
     # Duplicates are ignored (that stamp is already answered) and a reordered (older)
     # estimate never pairs with a newer one: the loop stays closed and answers each stamp
