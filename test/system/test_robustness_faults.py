@@ -248,10 +248,14 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
             n1 = len(w.state)            # the window checked below ends where it settled
             relay = w.diag.fresh(peer, 'relay_sensors')
             ctl = w.diag.fresh(peer, 'controller')
-            # Duplicated and reordered estimates (20 % each) for 2 s: still closed.
+            # Duplicated and reordered estimates (20 % each) for 2 s and until the relay has
+            # done each more than 20 times (a starved estimator publishes fewer than its 200
+            # Hz: seen, 11 duplicates in the 2 s): still closed.
             set_params(peer, 'relay_estimates', duplicate=0.2, reorder=0.2)
-            alive_or_fail(peer, loop, lambda: closed_for(w, n1, 2.0, 150), 60.0,
-                          '2 s and 150 closed-loop commands with duplicates', w)
+            counted = [f'{itf.ESTIMATE_SINKAGE[0]}_{c}' for c in ('duplicated', 'reordered')]
+            alive_or_fail(peer, loop, lambda: closed_for(w, n1, 2.0, 150) and all(
+                w.diag.number('relay_estimates', key) > 20 for key in counted), 60.0,
+                '2 s, 150 closed-loop commands and 20 duplicates and reorders', w)
             dup_relay = w.diag.fresh(peer, 'relay_estimates')
             dup_ctl = w.diag.fresh(peer, 'controller')
             n2 = len(w.state)
