@@ -603,6 +603,10 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
 
 
 RESTART_RATE_KPA_S = 2.0
+#: Four time constants of the test's CTIS (0.5 s): after a kill the tyre pressure, lagging
+#: its last command by up to rate x tau = 25 kPa, is within 2 % of that lag (0.5 kPa) of the
+#: held value.
+CTIS_SETTLE_S = 2.0
 
 
 # Found by this test: a restarted controller used to hold nominal_pressure_kpa (276 kPa)
@@ -630,31 +634,34 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
         try:
             alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             peer.spin_for(3.0)
+            t_kill = peer.node.get_clock().now().nanoseconds
             kill9(loop, 'controller')
-            peer.spin_for(1.0)
+            peer.spin_for(CTIS_SETTLE_S + 0.5)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller', restarted_command)
-
-            def new_commands():      # stamps of the restarted controller are all later
-                return [m for m in w.pressure if stamp_ns(m) > t_restart]
-            alive_or_fail(peer, loop, lambda: bool(new_commands()), START_TIMEOUT_S,
-                          'the restarted controller')
+            # The newest command only (messages of one writer arrive in order, and the
+            # restarted controller's stamps are all later): a scan of every command on each
+            # spin starved the Peer until it lost 8 s of the best-effort measurements.
+            alive_or_fail(peer, loop, lambda: bool(w.pressure) and stamp_ns(w.pressure[-1]) >
+                          t_restart, START_TIMEOUT_S, 'the restarted controller')
         finally:
             loop.stop()
     # The pressure the restarted controller measured before its first command: it holds the
-    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure; the
-    # measurements of the 5 s before it, the tyre held since the kill: a Peer starved of CPU
-    # loses best-effort samples, a whole second of them seen). Compared with them, not with
-    # the truth at the command's stamp: on a loaded machine the simulator stalls for seconds
-    # and then steps the plant through them at once, stamping those steps back over the
-    # stall, so the truth at a stamp is not what the tyre had when the controller measured it
-    # (seen: 18 kPa off, with truth samples 4 s apart).
-    first_msg = new_commands()[0]
+    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure). The
+    # tyre is held from the kill on, and CTIS_SETTLE_S after it the pressure has settled on
+    # the held value: every measurement stamped from then to the first command is what the
+    # controller could have measured (a Peer starved of CPU loses best-effort samples, a
+    # whole second of them seen). Compared with them, not with the truth at the command's
+    # stamp: on a loaded machine the simulator stalls for seconds and then steps the plant
+    # through them at once, stamping those steps back over the stall, so the truth at a stamp
+    # is not what the tyre had when the controller measured it (seen: 18 kPa off, with truth
+    # samples 4 s apart).
+    first_msg = next(m for m in w.pressure if stamp_ns(m) > t_restart)
     first = first_msg.fluid_pressure
     near = [m.fluid_pressure for m in measured
-            if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= 5 * NS]
-    assert near, ('no tyre pressure measured in the 5 s before the first command; offsets '
-                  'of the nearest (s): ' + str(sorted(
+            if t_kill + CTIS_SETTLE_S * NS <= stamp_ns(m) <= stamp_ns(first_msg)]
+    assert near, ('no tyre pressure measured between the settled hold and the first command; '
+                  'offsets of the nearest (s): ' + str(sorted(
                       ((stamp_ns(m) - stamp_ns(first_msg)) / NS for m in measured),
                       key=abs)[:3]) +
                   f' of {len(measured)}')
@@ -664,7 +671,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
     bound = 5e3 + RESTART_RATE_KPA_S * 1e3 * max(since_s, 0.0)
     assert abs(first - held) <= bound, f'first command seen {first / 1e3:.1f} kPa ' \
         f'{since_s:.2f} s after the restart (bound {bound / 1e3:.1f} kPa), tyre measured ' \
-        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa in the 5 s before'
+        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa while held'
 
 
 def test_fault_process_is_seeded_and_has_the_set_fractions():
