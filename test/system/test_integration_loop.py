@@ -147,8 +147,12 @@ def collect_run(domain_id, tmp_path, name, duration_s, **kwargs):
             itf.TRUTH_SINKAGE, itf.TRUTH_PRESSURE, itf.ESTIMATE_STIFFNESS, itf.TRUTH_STIFFNESS))
         loop = start_loop(domain_id, tmp_path, name=name, **kwargs)
         try:
-            wait_for(peer, lambda: sink and stamp_s(sink[-1]) >= duration_s,
-                     4 * duration_s + START_TIMEOUT_S, f'{duration_s} s of simulated time', loop)
+            # The estimates too: a starved estimator falls behind the simulated time, and
+            # the run stopped when the truth got there left its last 2 s without estimates
+            # (seen, the tail mean of none: nan).
+            wait_for(peer, lambda: sink and stamp_s(sink[-1]) >= duration_s and stiff and
+                     stamp_s(stiff[-1]) >= duration_s, 4 * duration_s + START_TIMEOUT_S,
+                     f'{duration_s} s of simulated time, truth and estimates', loop)
         finally:
             loop.stop()
 
