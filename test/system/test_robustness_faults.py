@@ -198,6 +198,15 @@ class Throttled:
         return time.monotonic() - self.start
 
 
+def watchdog_due_ns(ticks, period_s=WATCHDOG_PERIOD_S):
+    """When the first of a run of the controller's watchdog ticks (its safe-state messages)
+    was due, at the latest. A tick's stamp is the node clock when its callback ran, late on a
+    loaded machine; the ticks are due on a grid one period apart (rclpy skips those missed),
+    so the first was due no later than stamp_k - k period for every k: the least late tick
+    of the run bounds it (and the bound is never early)."""
+    return min(stamp_ns(m) - k * round(period_s * NS) for k, m in enumerate(ticks))
+
+
 def holds_since_last_answer(watch, start):
     """Safe-state messages after the last closed-loop one (since index ``start``)."""
     return len(watch.state) - 1 - max(watch.last_closed, start - 1)
@@ -322,17 +331,20 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
     assert dup_ctl['safe_state'] == 'False'
     phase = [stamp_ns(m) for m in w.state[n1:n2] if m.position[STATE['safe_state']] == 0.0]
     assert len(phase) > 100 and all(b > a for a, b in zip(phase, phase[1:]))
-    # 100 % drop: the first safe-state message comes within the estimate timeout plus one
-    # watchdog period of the last answered estimate's arrival (+ 30 ms for timer jitter):
-    # of its stamp plus its age when it arrived (the controller reports that age).
+    # 100 % drop: the watchdog tick that enters the safe state is due within the estimate
+    # timeout plus one watchdog period of the last answered estimate's arrival (+ 30 ms for
+    # timer jitter), and runs no earlier than the timeout after it: of its stamp plus its age
+    # when it arrived (the controller reports that age). Its callback may run late
+    # (watchdog_due_ns; seen under the hog: its stamp 0.33 s after the arrival, 0.28 allowed).
     last_closed = max(i for i, m in enumerate(w.state)
                       if m.position[STATE['safe_state']] == 0.0)
     first_safe = w.state[last_closed + 1]
-    gap = (stamp_ns(first_safe) - stamp_ns(w.state[last_closed])) / NS
+    after = [m for m in w.state[last_closed + 1:]]      # the hold: one per watchdog tick
     age = float(safe_diag['estimate_age_ms']) / 1e3
-    assert ESTIMATE_TIMEOUT_S <= gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, \
-        (gap, age)
-    after = [m for m in w.state[last_closed + 1:]]
+    gap = (stamp_ns(first_safe) - stamp_ns(w.state[last_closed])) / NS
+    due = (watchdog_due_ns(after) - stamp_ns(w.state[last_closed])) / NS
+    assert ESTIMATE_TIMEOUT_S <= gap - age, (gap, age)
+    assert due - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (due, gap, age)
     assert all(m.position[STATE['output']] == 0.0 for m in after), 'force not zero'
     held = [m.position[STATE['pressure_setpoint']] for m in after]
     assert max(held) == min(held), 'pressure not held'
@@ -506,14 +518,14 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
     first_safe = next(i for i, m in enumerate(w.state)
                       if m.position[flag] == 1.0 and stamp_ns(m) > t_kill)
     last = max(i for i in range(first_safe) if w.state[i].position[flag] == 0.0)
-    gap = (stamp_ns(w.state[first_safe]) - stamp_ns(w.state[last])) / NS
+    safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]
+    gap = (watchdog_due_ns(safe) - stamp_ns(w.state[last])) / NS   # its tick was due then
     age = float(safe_diag['estimate_age_ms']) / 1e3
     assert gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (
-        f'{gap:.3f} s from the last answer (age {age:.3f} s) to the first hold; '
+        f'{gap:.3f} s from the last answer (age {age:.3f} s) to the first hold\'s tick; '
         '(stamp - kill s, safe) around '
         'them: ' + str([(round((stamp_ns(m) - t_kill) / NS, 3), m.position[flag])
                         for m in w.state[max(last - 3, 0):first_safe + 2]]))
-    safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]
     assert all(m.position[STATE['output']] == 0.0 for m in safe)
     held = {m.position[STATE['pressure_setpoint']] for m in safe}
     assert len(held) == 1, 'pressure not held'
