@@ -7,6 +7,8 @@ measurements") instead of rejecting every measurement as out of order behind its
 clock. Checked on the estimates' own stamps and flags, not on the test's wall clock.
 """
 
+import time
+
 import pytest
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -124,8 +126,14 @@ def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domai
             lagged = w.diag.fresh(peer, 'controller')
             n0 = len(w.state)
             peer.spin_for(4.0)
-            during = w.diag.fresh(peer, 'controller')
             n1 = len(w.state)
+            # A status of the loop controlling: a stall longer than the timeout on a loaded
+            # machine gives a brief hold, rightly (seen, a status taken in one), so the next
+            # statuses are read until one is closed (the 90 % below checks the 4 s).
+            deadline = time.monotonic() + REACT_TIMEOUT_S
+            during = w.diag.fresh(peer, 'controller')
+            while during.get('safe_state') != 'False' and time.monotonic() < deadline:
+                during = w.diag.fresh(peer, 'controller')
             alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
             kill9(loop, 'estimator')
             assert peer.spin_until(lambda: w.safe() and len(w.state) > n1 + 5,
