@@ -4,6 +4,12 @@
 the very first instruction on (importing rclpy, numpy and scipy takes most of a second, and a
 Ctrl-C landing there would otherwise end the process with a KeyboardInterrupt traceback);
 :func:`tyre_soil_ros.node_main.run` then sees the note and exits 0 without spinning.
+
+Before the first instruction of this module no code of the package runs: a SIGINT that lands
+while the interpreter starts (``site`` and the ROS wheels' ``.pth`` hook included) ends the
+process with -2 or a KeyboardInterrupt traceback (``bench/bench_startup.py`` measures that
+window; doc/robustness.md). ``bringup`` therefore starts its nodes with SIGINT ignored, which
+the interpreter keeps until :func:`_guard` replaces it.
 """
 
 import signal
