@@ -7,12 +7,14 @@ measurements") instead of rejecting every measurement as out of order behind its
 clock. Checked on the estimates' own stamps and flags, not on the test's wall clock.
 """
 
+import time
+
 import pytest
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ros_helpers import Peer, REACT_TIMEOUT_S, START_TIMEOUT_S
 from test_robustness_faults import (alive_or_fail, diag_summary, kill9, relay_command, remap,
-                                    set_params, start, Watch)
+                                    set_params, start, Watch, watchdog_due_ns)
 from test_robustness_inputs import Diagnostics, stamp_ns, STATE
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import loop_commands
@@ -124,8 +126,14 @@ def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domai
             lagged = w.diag.fresh(peer, 'controller')
             n0 = len(w.state)
             peer.spin_for(4.0)
-            during = w.diag.fresh(peer, 'controller')
             n1 = len(w.state)
+            # A status of the loop controlling: a stall longer than the timeout on a loaded
+            # machine gives a brief hold, rightly (seen, a status taken in one), so the next
+            # statuses are read until one is closed (the 90 % below checks the 4 s).
+            deadline = time.monotonic() + REACT_TIMEOUT_S
+            during = w.diag.fresh(peer, 'controller')
+            while during.get('safe_state') != 'False' and time.monotonic() < deadline:
+                during = w.diag.fresh(peer, 'controller')
             alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
             kill9(loop, 'estimator')
             assert peer.spin_until(lambda: w.safe() and len(w.state) > n1 + 5,
@@ -154,13 +162,16 @@ def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domai
     # arrival plus the timeout, plus at most one watchdog period (+30 ms of timer jitter).
     last_closed = max(i for i, m in enumerate(w.state)
                       if m.position[STATE['safe_state']] == 0.0)
+    # (The hold's tick is bounded by when it was due: its callback may run late on a loaded
+    # machine, test_robustness_faults.watchdog_due_ns.)
     gap = (stamp_ns(w.state[last_closed + 1]) - stamp_ns(w.state[last_closed])) / NS
+    due = (watchdog_due_ns(w.state[last_closed + 1:]) - stamp_ns(w.state[last_closed])) / NS
     age = float(safe_diag['estimate_age_ms']) / 1e3
     print(f'lag {LAG_S} s: {len(closed)} of {len(phase)} commands in 4 s closed; age '
           f'{ages[0]:.0f} ms (max {ages[1]:.0f}); estimates stop: hold {gap:.3f} s after '
-          f'the last stamp, {gap - age:.3f} s after its arrival')
-    assert ESTIMATE_TIMEOUT_S <= gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, \
-        (gap, age, summary)
+          f'the last stamp, {gap - age:.3f} s after its arrival, due {due - age:.3f} s after')
+    assert ESTIMATE_TIMEOUT_S <= gap - age, (gap, age, summary)
+    assert due - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (due, gap, age, summary)
     assert safe_diag['safe_reason'] == 'stale_estimate', summary
 
 

@@ -159,6 +159,54 @@ def closed_for(watch, start, seconds, count):
             and watch.closed_since(start) >= count)
 
 
+#: The deflection-minus-sinkage error of a closed loop: -62 mm passive (41.6 - 103.7 mm,
+#: doc/controller.md), regulated to a tenth of that (mean of |error| over the last second of
+#: stamps; on a loaded machine late ticks of the simulator give short spikes).
+TAIL_ERROR_M = 6.2e-3
+
+
+def tail_error(watch, start):
+    """Mean |error| of the closed-loop answers in the last second of stamps since index
+    ``start`` (inf without any)."""
+    errors, last = [], None
+    for m in reversed(watch.state[start:]):
+        if m.position[STATE['safe_state']] != 0.0:
+            continue
+        last = stamp_ns(m) if last is None else last
+        if stamp_ns(m) <= last - NS:
+            break
+        errors.append(abs(m.position[STATE['error']]))
+    return float(np.mean(errors)) if errors else math.inf
+
+
+class Throttled:
+    """A wait condition evaluated at most every ``period_s`` of wall time (it scans the last
+    second of messages: per spin, it would slow a starved Peer down), remembered once true."""
+
+    def __init__(self, predicate, period_s=0.25):
+        self.predicate, self.period_s = predicate, period_s
+        self.start = time.monotonic()
+        self._next, self._true = self.start, False
+
+    def __call__(self):
+        if not self._true and time.monotonic() >= self._next:
+            self._next = time.monotonic() + self.period_s
+            self._true = bool(self.predicate())
+        return self._true
+
+    def waited_s(self):
+        return time.monotonic() - self.start
+
+
+def watchdog_due_ns(ticks, period_s=WATCHDOG_PERIOD_S):
+    """When the first of a run of the controller's watchdog ticks (its safe-state messages)
+    was due, at the latest. A tick's stamp is the node clock when its callback ran, late on a
+    loaded machine; the ticks are due on a grid one period apart (rclpy skips those missed),
+    so the first was due no later than stamp_k - k period for every k: the least late tick
+    of the run bounds it (and the bound is never early)."""
+    return min(stamp_ns(m) - k * round(period_s * NS) for k, m in enumerate(ticks))
+
+
 def holds_since_last_answer(watch, start):
     """Safe-state messages after the last closed-loop one (since index ``start``)."""
     return len(watch.state) - 1 - max(watch.last_closed, start - 1)
@@ -196,13 +244,27 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
             # a fifth of the nominal 1000; 60 s is twelve times the 5 s).
             alive_or_fail(peer, loop, lambda: closed_for(w, n0, 5.0, 200), 60.0,
                           '5 s and 200 closed-loop commands', w)
+            # And the error regulated (checked below on the same messages). On a loaded
+            # machine the chain's latency (two Python relays, a simulator whose ticks stall)
+            # can exceed the force loop's delay margin for a while, and the wheel swings until
+            # the nodes get the CPU back: seen, 6 s of the estimator re-initialising with its
+            # stiffness at its clamp after the loop closed, the error still 10.7 mm at 5 s.
+            # Waited for, 60 s more (twelve times the 5 s); asserted below.
+            settled = Throttled(lambda: tail_error(w, n0) < TAIL_ERROR_M)
+            peer.spin_until(lambda: settled() or bool(loop.failed()), 60.0)
+            print(f'30 % drop: waited {settled.waited_s():.1f} s after 5 s of closed loop for '
+                  f'the error to be regulated ({tail_error(w, n0) * 1e3:.1f} mm)')
+            n1 = len(w.state)            # the window checked below ends where it settled
             relay = w.diag.fresh(peer, 'relay_sensors')
             ctl = w.diag.fresh(peer, 'controller')
-            n1 = len(w.state)
-            # Duplicated and reordered estimates (20 % each) for 2 s: still closed.
+            # Duplicated and reordered estimates (20 % each) for 2 s and until the relay has
+            # done each more than 20 times (a starved estimator publishes fewer than its 200
+            # Hz: seen, 11 duplicates in the 2 s): still closed.
             set_params(peer, 'relay_estimates', duplicate=0.2, reorder=0.2)
-            alive_or_fail(peer, loop, lambda: closed_for(w, n1, 2.0, 150), 60.0,
-                          '2 s and 150 closed-loop commands with duplicates', w)
+            counted = [f'{itf.ESTIMATE_SINKAGE[0]}_{c}' for c in ('duplicated', 'reordered')]
+            alive_or_fail(peer, loop, lambda: closed_for(w, n1, 2.0, 150) and all(
+                w.diag.number('relay_estimates', key) > 20 for key in counted), 60.0,
+                '2 s, 150 closed-loop commands and 20 duplicates and reorders', w)
             dup_relay = w.diag.fresh(peer, 'relay_estimates')
             dup_ctl = w.diag.fresh(peer, 'controller')
             n2 = len(w.state)
@@ -256,11 +318,9 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
         assert min(abs(error - (dv - sv)) for sv, dv in pairs) < 1e-12, (error, pairs)
         checked += 1
     assert checked > 0.8 * len(closed), f'only {checked} of {len(closed)} commands checked'
-    # The loop is closed: the deflection-minus-sinkage error, -62 mm passive (41.6 - 103.7
-    # mm, doc/controller.md), is regulated to a tenth of that over the last second (mean of
-    # |error|; on a loaded machine late ticks of the simulator give short spikes).
+    # The loop is closed: the error is regulated (TAIL_ERROR_M) over the last second.
     tail = [m.position[STATE['error']] for m in closed if stamp_ns(m) > stamps[-1] - NS]
-    assert np.mean(np.abs(tail)) < 6.2e-3, f'error {np.mean(np.abs(tail)) * 1e3:.1f} mm'
+    assert np.mean(np.abs(tail)) < TAIL_ERROR_M, f'error {np.mean(np.abs(tail)) * 1e3:.1f} mm'
     assert ctl['safe_state'] == 'False'
     # Duplicates are ignored (that stamp is already answered) and a reordered (older)
     # estimate never pairs with a newer one: the loop stays closed and answers each stamp
@@ -271,17 +331,20 @@ def test_drop_30_percent_closes_the_loop_and_100_percent_gives_the_safe_state(
     assert dup_ctl['safe_state'] == 'False'
     phase = [stamp_ns(m) for m in w.state[n1:n2] if m.position[STATE['safe_state']] == 0.0]
     assert len(phase) > 100 and all(b > a for a, b in zip(phase, phase[1:]))
-    # 100 % drop: the first safe-state message comes within the estimate timeout plus one
-    # watchdog period of the last answered estimate's arrival (+ 30 ms for timer jitter):
-    # of its stamp plus its age when it arrived (the controller reports that age).
+    # 100 % drop: the watchdog tick that enters the safe state is due within the estimate
+    # timeout plus one watchdog period of the last answered estimate's arrival (+ 30 ms for
+    # timer jitter), and runs no earlier than the timeout after it: of its stamp plus its age
+    # when it arrived (the controller reports that age). Its callback may run late
+    # (watchdog_due_ns; seen under the hog: its stamp 0.33 s after the arrival, 0.28 allowed).
     last_closed = max(i for i, m in enumerate(w.state)
                       if m.position[STATE['safe_state']] == 0.0)
     first_safe = w.state[last_closed + 1]
-    gap = (stamp_ns(first_safe) - stamp_ns(w.state[last_closed])) / NS
+    after = [m for m in w.state[last_closed + 1:]]      # the hold: one per watchdog tick
     age = float(safe_diag['estimate_age_ms']) / 1e3
-    assert ESTIMATE_TIMEOUT_S <= gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, \
-        (gap, age)
-    after = [m for m in w.state[last_closed + 1:]]
+    gap = (stamp_ns(first_safe) - stamp_ns(w.state[last_closed])) / NS
+    due = (watchdog_due_ns(after) - stamp_ns(w.state[last_closed])) / NS
+    assert ESTIMATE_TIMEOUT_S <= gap - age, (gap, age)
+    assert due - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (due, gap, age)
     assert all(m.position[STATE['output']] == 0.0 for m in after), 'force not zero'
     held = [m.position[STATE['pressure_setpoint']] for m in after]
     assert max(held) == min(held), 'pressure not held'
@@ -455,14 +518,14 @@ def test_kill_and_restart_the_estimator(domain_id, tmp_path):
     first_safe = next(i for i, m in enumerate(w.state)
                       if m.position[flag] == 1.0 and stamp_ns(m) > t_kill)
     last = max(i for i in range(first_safe) if w.state[i].position[flag] == 0.0)
-    gap = (stamp_ns(w.state[first_safe]) - stamp_ns(w.state[last])) / NS
+    safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]
+    gap = (watchdog_due_ns(safe) - stamp_ns(w.state[last])) / NS   # its tick was due then
     age = float(safe_diag['estimate_age_ms']) / 1e3
     assert gap - age <= ESTIMATE_TIMEOUT_S + WATCHDOG_PERIOD_S + 0.03, (
-        f'{gap:.3f} s from the last answer (age {age:.3f} s) to the first hold; '
+        f'{gap:.3f} s from the last answer (age {age:.3f} s) to the first hold\'s tick; '
         '(stamp - kill s, safe) around '
         'them: ' + str([(round((stamp_ns(m) - t_kill) / NS, 3), m.position[flag])
                         for m in w.state[max(last - 3, 0):first_safe + 2]]))
-    safe = [m for m in w.state[first_safe:] if stamp_ns(m) <= t_restart]
     assert all(m.position[STATE['output']] == 0.0 for m in safe)
     held = {m.position[STATE['pressure_setpoint']] for m in safe}
     assert len(held) == 1, 'pressure not held'
@@ -552,6 +615,10 @@ def test_kill_and_restart_the_controller(domain_id, tmp_path):
 
 
 RESTART_RATE_KPA_S = 2.0
+#: Four time constants of the test's CTIS (0.5 s): after a kill the tyre pressure, lagging
+#: its last command by up to rate x tau = 25 kPa, is within 2 % of that lag (0.5 kPa) of the
+#: held value.
+CTIS_SETTLE_S = 2.0
 
 
 # Found by this test: a restarted controller used to hold nominal_pressure_kpa (276 kPa)
@@ -579,31 +646,34 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
         try:
             alive_or_fail(peer, loop, w.closed, START_TIMEOUT_S, 'the loop to close', w)
             peer.spin_for(3.0)
+            t_kill = peer.node.get_clock().now().nanoseconds
             kill9(loop, 'controller')
-            peer.spin_for(1.0)
+            peer.spin_for(CTIS_SETTLE_S + 0.5)
             t_restart = peer.node.get_clock().now().nanoseconds
             restart(loop, 'controller', restarted_command)
-
-            def new_commands():      # stamps of the restarted controller are all later
-                return [m for m in w.pressure if stamp_ns(m) > t_restart]
-            alive_or_fail(peer, loop, lambda: bool(new_commands()), START_TIMEOUT_S,
-                          'the restarted controller')
+            # The newest command only (messages of one writer arrive in order, and the
+            # restarted controller's stamps are all later): a scan of every command on each
+            # spin starved the Peer until it lost 8 s of the best-effort measurements.
+            alive_or_fail(peer, loop, lambda: bool(w.pressure) and stamp_ns(w.pressure[-1]) >
+                          t_restart, START_TIMEOUT_S, 'the restarted controller')
         finally:
             loop.stop()
     # The pressure the restarted controller measured before its first command: it holds the
-    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure; the
-    # measurements of the 5 s before it, the tyre held since the kill: a Peer starved of CPU
-    # loses best-effort samples, a whole second of them seen). Compared with them, not with
-    # the truth at the command's stamp: on a loaded machine the simulator stalls for seconds
-    # and then steps the plant through them at once, stamping those steps back over the
-    # stall, so the truth at a stamp is not what the tyre had when the controller measured it
-    # (seen: 18 kPa off, with truth samples 4 s apart).
-    first_msg = new_commands()[0]
+    # tyre's measured pressure until its first valid estimate (sensors/tyre_pressure). The
+    # tyre is held from the kill on, and CTIS_SETTLE_S after it the pressure has settled on
+    # the held value: every measurement stamped from then to the first command is what the
+    # controller could have measured (a Peer starved of CPU loses best-effort samples, a
+    # whole second of them seen). Compared with them, not with the truth at the command's
+    # stamp: on a loaded machine the simulator stalls for seconds and then steps the plant
+    # through them at once, stamping those steps back over the stall, so the truth at a stamp
+    # is not what the tyre had when the controller measured it (seen: 18 kPa off, with truth
+    # samples 4 s apart).
+    first_msg = next(m for m in w.pressure if stamp_ns(m) > t_restart)
     first = first_msg.fluid_pressure
     near = [m.fluid_pressure for m in measured
-            if 0 <= stamp_ns(first_msg) - stamp_ns(m) <= 5 * NS]
-    assert near, ('no tyre pressure measured in the 5 s before the first command; offsets '
-                  'of the nearest (s): ' + str(sorted(
+            if t_kill + CTIS_SETTLE_S * NS <= stamp_ns(m) <= stamp_ns(first_msg)]
+    assert near, ('no tyre pressure measured between the settled hold and the first command; '
+                  'offsets of the nearest (s): ' + str(sorted(
                       ((stamp_ns(m) - stamp_ns(first_msg)) / NS for m in measured),
                       key=abs)[:3]) +
                   f' of {len(measured)}')
@@ -613,7 +683,7 @@ def test_restarted_controller_continues_from_the_held_pressure(domain_id, tmp_pa
     bound = 5e3 + RESTART_RATE_KPA_S * 1e3 * max(since_s, 0.0)
     assert abs(first - held) <= bound, f'first command seen {first / 1e3:.1f} kPa ' \
         f'{since_s:.2f} s after the restart (bound {bound / 1e3:.1f} kPa), tyre measured ' \
-        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa in the 5 s before'
+        f'at {min(near) / 1e3:.1f}-{max(near) / 1e3:.1f} kPa while held'
 
 
 def test_fault_process_is_seeded_and_has_the_set_fractions():
