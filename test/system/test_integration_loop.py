@@ -129,14 +129,20 @@ def test_every_documented_topic_type_rate_and_values(domain_id, tmp_path):
         span = stamps.max() - stamps.min()
         measured = (len(msgs) - 1) / span if span > 0 else 0.0
         # Rates in stamp time: within 15 % of the documented default for what the simulator
-        # publishes reliably. Best-effort sensor topics may drop samples when the machine is
-        # loaded, and so may everything computed from them (one estimate per sensor stamp
-        # the estimator received, one command per estimate pair): 35 % (seen: 27 % fewer
-        # commands with three other test runs on the 2 cores).
+        # publishes reliably; best-effort sensor topics may drop samples when the machine is
+        # loaded: 35 %. What is computed from them (one estimate per sensor stamp the
+        # estimator took, one command per estimate pair) is as fast as the estimator gets
+        # through, a benchmark figure (bench/bench_ros_loop.py), not a property of the code:
+        # seen 76 Hz of 200 with a CPU hog at load 12. Here: never more than the documented
+        # rate (one output per sample), and not below a quarter of it (a wrong divider or a
+        # timer-driven publisher at a few Hz).
         downstream = spec in (itf.ESTIMATE_SINKAGE, itf.ESTIMATE_DEFLECTION,
                               itf.ESTIMATE_STIFFNESS, itf.ESTIMATE_STATE, itf.FORCE_COMMAND,
                               itf.PRESSURE_COMMAND, itf.CONTROLLER_STATE)
-        tol = 0.35 if spec[2] is itf.SENSOR or downstream else 0.15
+        if downstream:
+            assert 0.25 * rate <= measured <= 1.15 * rate, f'{spec[0]}: {measured:.1f} Hz'
+            continue
+        tol = 0.35 if spec[2] is itf.SENSOR else 0.15
         assert measured == pytest.approx(rate, rel=tol), f'{spec[0]}: {measured:.1f} Hz'
 
 
