@@ -71,38 +71,21 @@ def filter_layer(samples, batch, _rate):
     return batches(step, samples, batch)
 
 
-def front_layer(samples, batch, _rate):
-    from tyre_soil_ros.core.profiles import load_library
-    from tyre_soil_ros.loop.estimator import EstimatorFrontEnd
-    from tyre_soil_ros.schemas.estimator import SCHEMA
-    now = [100 * NS]
-    front = EstimatorFrontEnd({p.name: p.default for p in SCHEMA}, load_library(()),
-                              lambda: now[0])
-
-    def step(k, s):
-        t = now[0] = 100 * NS + k * 1_000_000
-        front.on_load(t, s[2])
-        front.on_force('actuator_force', t, 0.0)
-        front.on_position('wheel', t, s[0])
-        front.on_position('deflection', t, s[1])
-    return batches(step, samples, batch)
-
-
-def front_python_layer(samples, batch, rate):
-    """The front end with the filter's predict and update replaced by no-ops returning the
-    same result: what the front end costs around the filter (its Python only)."""
+def _front_end(changes):
+    """The estimator's front end on the schema's defaults with ``changes`` (those the
+    schema has: an older tree may lack one) and a clock the steps set."""
     from tyre_soil_ros.core.profiles import load_library
     from tyre_soil_ros.loop.estimator import EstimatorFrontEnd
     from tyre_soil_ros.schemas.estimator import SCHEMA
     now = [100 * NS]
     values = {p.name: p.default for p in SCHEMA}
-    if 'publish_rate_hz' in values:
-        values['publish_rate_hz'] = float(rate)
+    values.update((k, v) for k, v in changes.items() if k in values)
     front = EstimatorFrontEnd(values, load_library(()), lambda: now[0])
-    result = front.filter.update('wheel', samples[0][0])
-    front.filter.predict = lambda *args, **kwargs: None
-    front.filter.update = lambda *args, **kwargs: result
+    return front, now
 
+
+def _front_batches(front, now, samples, batch):
+    """One 1 kHz stamp per sample: load, actuator force, wheel and deflection."""
     def step(k, s):
         t = now[0] = 100 * NS + k * 1_000_000
         front.on_load(t, s[2])
@@ -110,6 +93,21 @@ def front_python_layer(samples, batch, rate):
         front.on_position('wheel', t, s[0])
         front.on_position('deflection', t, s[1])
     return batches(step, samples, batch)
+
+
+def front_layer(samples, batch, _rate):
+    front, now = _front_end({})
+    return _front_batches(front, now, samples, batch)
+
+
+def front_python_layer(samples, batch, rate):
+    """The front end with the filter's predict and update replaced by no-ops returning the
+    same result: what the front end costs around the filter (its Python only)."""
+    front, now = _front_end({'publish_rate_hz': float(rate)})
+    result = front.filter.update('wheel', samples[0][0])
+    front.filter.predict = lambda *args, **kwargs: None
+    front.filter.update = lambda *args, **kwargs: result
+    return _front_batches(front, now, samples, batch)
 
 
 def controller_layer(samples, batch, _rate):
