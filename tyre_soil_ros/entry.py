@@ -13,9 +13,13 @@ the interpreter keeps until :func:`_guard` replaces it.
 """
 
 import signal
+import time
 
 #: Signals received so far (shared with node_main.run).
 STOP = []
+#: (monotonic s, process CPU s) at the entry point's first line: the start of the package's
+#: part of the start-up (node_main.run logs the time of each part once the node is built).
+ENTERED = []
 
 
 def _note(number, _frame):
@@ -25,6 +29,7 @@ def _note(number, _frame):
 def _guard():
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _note)
+    ENTERED.append((time.monotonic(), time.process_time()))
     return STOP
 
 
@@ -32,29 +37,33 @@ def simulator(args=None):
     """``ros2 run tyre_soil_ros simulator``."""
     _guard()
     from . import node_main
+    start = node_main.Start('simulator', args, ENTERED)
     from .simulator_node import SimulatorNode
-    return node_main.run(SimulatorNode, 'simulator', args, stop=STOP)
+    return node_main.run(SimulatorNode, 'simulator', args, stop=STOP, start=start)
 
 
 def estimator(args=None):
     """``ros2 run tyre_soil_ros estimator``."""
     _guard()
     from . import node_main
+    start = node_main.Start('estimator', args, ENTERED)
     from .estimator_node import EstimatorNode
-    return node_main.run(EstimatorNode, 'estimator', args, stop=STOP)
+    return node_main.run(EstimatorNode, 'estimator', args, stop=STOP, start=start)
 
 
 def controller(args=None):
     """``ros2 run tyre_soil_ros controller``."""
     _guard()
     from . import node_main
+    start = node_main.Start('controller', args, ENTERED)
     from .controller_node import ControllerNode
-    return node_main.run(ControllerNode, 'controller', args, stop=STOP)
+    return node_main.run(ControllerNode, 'controller', args, stop=STOP, start=start)
 
 
 def planner(args=None):
     """``ros2 run tyre_soil_ros planner``."""
     _guard()
     from . import node_main
+    start = node_main.Start('planner', args, ENTERED)
     from .planner_node import PlannerNode
-    return node_main.run(PlannerNode, 'planner', args, stop=STOP)
+    return node_main.run(PlannerNode, 'planner', args, stop=STOP, start=start)

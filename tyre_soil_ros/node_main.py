@@ -21,6 +21,7 @@ as a FATAL exception and its last publications failed on an invalid context); th
 destroyed and the context shut down in order.
 """
 
+import os
 import signal
 import time
 
@@ -97,7 +98,71 @@ def spin(node, kind, stop=()):
         executor.shutdown()
 
 
-def run(node_class, name, args=None, fatal=(ValueError,), stop=None):
+def process_age_s():
+    """Seconds since this process started (Linux: /proc/self/stat; None elsewhere)."""
+    try:
+        with open('/proc/self/stat', encoding='ascii') as stream:
+            ticks = int(stream.read().rsplit(')', 1)[1].split()[19])
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+
+
+def _mark():
+    return time.monotonic(), time.process_time()
+
+
+#: The parts of a start-up, by the mark that ends each (in the order they happen).
+PARTS = {'initialised': 'rclpy.init', 'imported': 'imports', 'built': 'construction'}
+
+
+def startup_line(marks):
+    """The log line of a node's start-up: wall (and CPU) seconds of each part, from
+    ``marks`` {mark: (monotonic s, process CPU s)}: 'entered' (the entry point's first line),
+    then 'initialised' (rclpy.init and the DDS participant), 'imported' (the node's module)
+    and 'built' (its constructor), the first two in either order. bench/bench_startup.py reads
+    it from restarted nodes' logs."""
+    built = marks['built']
+    age = process_age_s()
+    parts = [f'started {age:.2f} s ago' if age is not None else 'started']
+    if age is not None and 'entered' in marks:
+        parts.append(f'interpreter {age - (built[0] - marks["entered"][0]):.2f} s')
+    order = sorted(marks.items(), key=lambda item: item[1][0])
+    for (_, begin), (end, at) in zip(order, order[1:]):
+        wall, cpu = at[0] - begin[0], at[1] - begin[1]
+        parts.append(f'{PARTS[end]} {wall:.2f} s ({cpu:.2f} s CPU)')
+    return 'start-up: ' + ', '.join(parts)
+
+
+class Start:
+    """A node process's start before its node module is imported (:mod:`.entry`):
+    ``rclpy.init`` and the context's DDS participant, made with a hidden placeholder node
+    (``_<name>_start``: no parameter services, no rosout, no command-line arguments) that
+    lives until the node is built.
+
+    The participant's discovery by the others then runs (in DDS threads) while the node's
+    imports run: a participant made only with the node was found by a running loop up to
+    3 s later (its first announcements missed; the next ones are seconds apart), after the
+    imports, where now it is found during them (bench/bench_startup.py, doc/robustness.md).
+    The node itself is then one more node of an already discovered participant: its
+    endpoints are matched at once."""
+
+    def __init__(self, name, args=None, entered=()):
+        self.marks = {'entered': entered[0]} if entered else {}
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        self.placeholder = rclpy.create_node(
+            f'_{name}_start', use_global_arguments=False, start_parameter_services=False,
+            enable_rosout=False)
+        self.marks['initialised'] = _mark()
+
+    def release(self):
+        """The node is built (or its start failed): the placeholder goes."""
+        if self.placeholder is not None:
+            self.placeholder.destroy_node()
+            self.placeholder = None
+
+
+def run(node_class, name, args=None, fatal=(ValueError,), stop=None, start=None):
     """Entry point of ``ros2 run tyre_soil_ros <name>``; returns the exit status.
 
     A configuration error (``fatal``, raised while the node is built) is logged as FATAL
@@ -107,25 +172,38 @@ def run(node_class, name, args=None, fatal=(ValueError,), stop=None):
     built ends the run before it spins, and once the run is over both signals are ignored,
     so a second Ctrl-C (``ros2 launch`` forwards one while the terminal sends its own) cannot
     land in the interpreter's shutdown and end the process with -2.
+
+    ``start``: the :class:`Start` made before the node's module was imported (else rclpy is
+    initialised here). Once the node is built, the time of each part of its start-up is
+    logged (:func:`startup_line`).
     """
     stop = [] if stop is None else stop
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda number, _frame: stop.append(number))
     try:
-        return _run(node_class, name, args, fatal, stop)
+        return _run(node_class, name, args, fatal, stop, start)
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
 
 
-def _run(node_class, name, args, fatal, stop):
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+def _run(node_class, name, args, fatal, stop, start):
+    if start is None:
+        marks = {'imported': _mark()}
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        marks['initialised'] = _mark()
+    else:
+        marks = dict(start.marks, imported=_mark())
     node = None
     code = 0
     try:
         if stop:
             return 0                      # stopped while starting up
         node = node_class()
+        marks['built'] = _mark()
+        if start is not None:
+            start.release()
+        node.get_logger().info(startup_line(marks))
         kind = (node.get_parameter('executor').value if node.has_parameter('executor')
                 else 'events')
         spin(node, kind, stop)
@@ -143,6 +221,8 @@ def _run(node_class, name, args, fatal, stop):
         else:
             raise
     finally:
+        if start is not None:
+            start.release()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

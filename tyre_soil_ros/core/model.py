@@ -22,7 +22,6 @@ would pull the soil, see plant.py).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from .params import check, ModelElements
 
@@ -114,6 +113,9 @@ def zoh(a, b, dt):
     The same result as :func:`discretise` (scipy.signal.cont2discrete), without its
     bookkeeping: the plants call it in their stepping loop.
     """
+    # Imported here: the controller imports this module (through core.plant) but never
+    # discretises; scipy.linalg is ~0.15 s of its start-up CPU (bench/bench_startup.py).
+    from scipy.linalg import expm
     n, m = b.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = a * dt
