@@ -1,7 +1,7 @@
 """Node start-up cost (a restarted node must close the loop again within 5 s, at a load
 average of 6 too); prints tables, writes bench/results/startup.json.
 
-    python bench/bench_startup.py [--quick] [--load 6] [--restarts 5] [--tree DIR]
+    python bench/bench_startup.py [--quick] [--load 6] [--restarts 5] [--compare DIR]
 
 For each node, a fresh interpreter imports ``tyre_soil_ros.<node>_node`` and constructs the
 node with its shipped parameter file (what ``ros2 run`` does before spinning), and reports
@@ -46,8 +46,11 @@ reported). The hogs are stopped at the end, on Ctrl-C, SIGTERM or an error too, 
 the bench (PR_SET_PDEATHSIG) if it is killed.
 
 ``--tree DIR`` runs the nodes from another source tree (its package first on PYTHONPATH, this
-venv's executables and parameter files): the same run for a before/after, written to
-bench/results/startup_other_tree.json.
+venv's executables and parameter files), written to bench/results/startup_other_tree.json.
+``--compare DIR`` measures both trees in one run, for a before/after at the same load: the
+imports of each, and each node's restarts alternated between the two trees in the same
+running loop (its other nodes from ``--tree``). Results name a tree by its commit, not its
+path.
 """
 
 import argparse
@@ -291,7 +294,7 @@ RESTART_COLUMNS = [('figure', 'figure'), ('value', 'closed loop s (median)'),
 TIMELINE_COLUMNS = [('figure', 'node'), ('interpreter_s', 'interpreter'),
                     ('init_s', 'rclpy.init'), ('imports_s', 'imports'),
                     ('imports_cpu_s', '(CPU)'), ('construct_s', 'construction'),
-                    ('built_s', 'built at'), ('first_output_s', 'first output at'),
+                    ('logged_s', 'built at'), ('first_output_s', 'first output at'),
                     ('first_valid_s', 'first valid estimate at'), ('value', 'closed loop at')]
 #: Topic of each node's first output after a restart.
 FIRST_OUTPUT = {'estimator': 'estimate', 'controller': 'command', 'simulator': 'wheel'}
@@ -303,20 +306,27 @@ STARTUP_KEYS = ('built_s', 'interpreter_s', 'imports_s', 'imports_cpu_s', 'init_
                 'init_cpu_s', 'construct_s', 'construct_cpu_s')
 
 
-def startup_parts(log_path, offset):
-    """The parts of the last start-up logged in ``log_path`` after byte ``offset`` (a tree
-    without the line gives {})."""
+#: A ROS log line's wall-clock stamp (s): the first after a restart is the constructor's.
+LOG_STAMP = re.compile(r'\[(?:INFO|WARN)\] \[([0-9]+\.[0-9]+)\]')
+
+
+def startup_parts(log_path, offset, t0_ns):
+    """The parts of the last start-up logged in ``log_path`` after byte ``offset``, and the
+    time from ``t0_ns`` (wall clock) to the first line logged (the constructor's, in every
+    tree; a tree without the start-up line gives only that)."""
     try:
         with open(log_path, 'rb') as stream:
             stream.seek(offset)
             text = stream.read().decode('utf-8', 'replace')
     except OSError:
         return {}
+    stamp = LOG_STAMP.search(text)
+    parts = {'logged_s': float(stamp.group(1)) - t0_ns / 1e9} if stamp else {}
     found = STARTUP_LINE.findall(text)
     if not found:
-        return {}
+        return parts
     built, interpreter, rest = found[-1]
-    parts = {'built_s': float(built), 'interpreter_s': float(interpreter)}
+    parts.update(built_s=float(built), interpreter_s=float(interpreter))
     for label, wall, cpu in STARTUP_PART.findall(rest):
         parts[f'{PART_KEYS[label]}_s'] = float(wall)
         parts[f'{PART_KEYS[label]}_cpu_s'] = float(cpu)
@@ -372,7 +382,7 @@ def measure_restart(node, restarts, domain_id, trees=(REPO,)):
             wheel = {s for r, s in peer.wheel if r > t0}
             run['closed_s'] = (min(r for r, s in peer.command if s in wheel) - t0) / 1e9
             peer.spin_for(2.0)
-            run.update(startup_parts(log_path, offset))
+            run.update(startup_parts(log_path, offset, t0))
             runs[i % len(trees)].append(run)
     finally:
         peer.close()
@@ -401,7 +411,7 @@ def _restart_row(node, tree, runs):
            'unit': 's', 'value': float(np.median(closed)), 'closed_max_s': max(closed),
            'closed_s': closed, 'load': float(np.median(loads)), 'load_min': min(loads),
            'load_max': max(loads), 'loads': loads, 'restarts': len(runs), 'runs': runs}
-    for key in ('first_output_s', 'first_valid_s') + STARTUP_KEYS:
+    for key in ('first_output_s', 'first_valid_s', 'logged_s') + STARTUP_KEYS:
         values = [r[key] for r in runs if key in r]
         row[key] = float(np.median(values)) if values else None
     return row
@@ -487,7 +497,8 @@ def main(argv=None):
         print()
         print(table([r for r in restart_rows if 'error' not in r], TIMELINE_COLUMNS,
                     title='Where a restart\'s time goes (median s from the process start; '
-                          'the parts to "built at" are the node\'s own log line)'))
+                          'the parts are the node\'s own log line, "built at" its '
+                          'constructor\'s log stamp)'))
         for row in restart_rows:
             if 'error' in row:
                 print(f'  {row["figure"]}: ERROR {row["error"]}')
