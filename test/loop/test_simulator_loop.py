@@ -17,7 +17,7 @@ from tyre_soil_ros.core.errors import ParameterError
 from tyre_soil_ros.core.plant import Plant
 from tyre_soil_ros.core.profiles import load_profiles
 from tyre_soil_ros.core.simulation import simulate
-from tyre_soil_ros.loop.simulator import SimulatorLoop
+from tyre_soil_ros.loop.simulator import PHASE_WINDOW_TICKS, SimulatorLoop
 from tyre_soil_ros.schemas.param import markdown_table
 from tyre_soil_ros.schemas.simulator import (build_load, build_plant_config, build_speed,
                                              SCHEMA)
@@ -235,6 +235,43 @@ def test_an_early_tick_does_not_go_back():
     assert loop.steps == 10
     assert loop.steps_due(10.0095) == 0                  # 0.5 ms early: nothing, not -1
     assert loop.steps_due(10.011) == 1
+
+
+def test_the_lock_moves_onto_the_timer_phase_so_samples_are_published_when_due():
+    # A 5 ms timer whose first tick (the anchor) came 1 ms late; every later tick is on the
+    # timer's own schedule plus 0-0.3 ms of jitter (seeded). Locked to the late anchor, each
+    # 200 Hz wheel sample would fall due 1 ms after a tick and wait 4 ms more to be published.
+    loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0)
+    rng = np.random.default_rng(7)
+    schedule = 50.0
+    loop.steps_due(schedule + 0.001)
+    ages, stamps = [], []
+    for k in range(1, 201):
+        wall = schedule + 0.005 * k + rng.uniform(0.0, 0.0003)
+        now_ns = round(wall * NS)
+        for s in loop.advance(loop.steps_due(wall), now_ns, wall):
+            if s.stream == 'wheel':
+                ages.append((now_ns - s.stamp_ns) / 1e6)
+                stamps.append(s.stamp_ns)
+    window = PHASE_WINDOW_TICKS
+    assert min(ages[:window - 2]) > 3.5                     # locked to the late anchor: old
+    assert max(ages[window + 1:]) < 0.5 + 0.3 + 1e-6        # then half a step + the jitter
+    assert loop.phase_shifts == 1                           # moved once, then kept
+    gaps = np.diff(stamps) / 1e6
+    moved = ~np.isclose(gaps, 5.0, atol=1e-5)
+    assert moved.sum() == 1                                 # stamps 5 ms apart, but once:
+    assert 5.0 < gaps[moved][0] < 5.0 + 5.0                 # later, by less than a period
+    assert abs(loop.sim_time_s - (0.005 * 200 - 0.001)) < 0.0055  # sim time lost < a period
+
+
+def test_a_lock_already_on_the_timer_phase_is_not_moved():
+    loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0)
+    rng = np.random.default_rng(8)
+    loop.steps_due(20.0)
+    for k in range(1, 101):
+        wall = 20.0 + 0.005 * k + rng.uniform(0.0, 0.0004)
+        loop.advance(loop.steps_due(wall), round(wall * NS), wall)
+    assert loop.phase_shifts == 0 and loop.steps == 500
 
 
 # -- terrain and runtime changes ----------------------------------------------------------------
@@ -621,7 +658,8 @@ def test_diagnostics_values_and_achieved_rates():
     assert level == 'warn' and message == ('2 publishers on the force command topic; '
                                            '3 publishers on the pressure command topic')
     keys = ['sim_time_s', 'steps', 'achieved_step_rate_hz', 'achieved_real_time_factor',
-            'real_time_factor', 'overruns', 'ticks', 'paused', 'plant', 'tyre', 'soil_profile',
+            'real_time_factor', 'overruns', 'phase_shifts', 'ticks', 'paused', 'plant', 'tyre',
+            'soil_profile',
             'terrain_changes', 'pending_terrain_changes', 'actuation', 'tyre_pressure_kpa',
             'load_n', 'sinkage_m', 'deflection_m', 'contact', 'subsoil_damping', 'in_contact',
             'lift_offs', 'contact_force_n', 'truth_log_rows', 'speed_mps',

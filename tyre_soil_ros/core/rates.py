@@ -40,6 +40,11 @@ class RateDivider:
         """The achieved rate in Hz (in simulated time)."""
         return 1.0 / (self.period_steps * self._dt)
 
+    @property
+    def steps_to_next(self):
+        """Internal steps until the next publication (1: the next step publishes)."""
+        return self._countdown
+
     def tick(self):
         """Count one internal step; True if the stream publishes on it."""
         self._countdown -= 1

@@ -27,6 +27,12 @@ from ..schemas.simulator import (build_load, build_plant_config, build_speed, CO
 
 NS = 1_000_000_000
 
+#: Ticks over which the clock lock's phase is checked against the wheel samples' due times
+#: (:meth:`SimulatorLoop.steps_due`); an assumption: 0.1 s at the default 5 ms timer, long
+#: enough for the earliest tick of the window to be within a fraction of a step of the
+#: timer's own schedule.
+PHASE_WINDOW_TICKS = 20
+
 #: Noise std parameters, in the order of :attr:`SimulatorLoop.noise_std`.
 #: Columns of the plant-rate truth log (``truth_log_file``), SI units.
 TRUTH_LOG_COLUMNS = ('time_s', 'wheel_m', 'soil_m', 'subsoil_m', 'wheel_mps', 'soil_mps',
@@ -122,6 +128,8 @@ class SimulatorLoop:
             with open(self.truth_log_file, 'w', encoding='utf-8', newline='') as stream:
                 csv.writer(stream).writerow(TRUTH_LOG_COLUMNS)
         self._anchor = None          # (wall time, steps) the simulation is locked to
+        self._phase = (0, math.inf)  # (ticks, least phase in steps) of the phase window
+        self.phase_shifts = 0        # times the lock was moved onto the timer's phase
         self._elements_key = self._elements = self._elements_config = None
         self._diag_mark = (wall_s, 0, 0)
         self._rates = (0.0, 0.0)
@@ -230,17 +238,55 @@ class SimulatorLoop:
         self.ticks += 1
         if self._anchor is None:
             self._anchor = (wall_s, self.steps)
+            self._phase = (0, math.inf)
             return 0
         wall0, steps0 = self._anchor
+        target = self._aligned(steps0 + (wall_s - wall0) * rtf / self.dt, rtf)
         # Rounded, not floored: a tick a few microseconds early must not push the sample that
         # falls due at the end of this batch into the next one (5 ms older when published).
-        n = steps0 + int(round((wall_s - wall0) * rtf / self.dt)) - self.steps
+        n = int(round(target)) - self.steps
         limit = max(1, int(math.ceil(4.0 * self.period_s * rtf / self.dt)))
         if n > limit:
             self.overruns += 1
             n = limit
             self._anchor = (wall_s, self.steps + n)
+            self._phase = (0, math.inf)
         return max(n, 0)
+
+    def _aligned(self, target, rtf):
+        """The lock's step target, moved once per :data:`PHASE_WINDOW_TICKS` ticks onto the
+        timer's phase, so that a wheel sample falls due just before a tick, not just after
+        one (where it waits a whole timer period to be published).
+
+        The lock is anchored at the first tick, whose lateness is arbitrary (a just-started
+        node's first tick is often late), while the timer keeps its own schedule: with a
+        5 ms timer and 200 Hz sensors a first tick 4 ms late leaves every sample 4 ms old
+        when published. The phase of a tick is how many steps (mod the common period of the
+        timer and the wheel stream) it comes after a wheel sample's due step; timer ticks
+        are never early, so the least phase of a window is the lock's offset from the
+        timer's schedule. If it exceeds half a step the anchor moves that much later: the
+        next stamps are later by that much (once; at most one common period), stamps stay
+        increasing, and no step is taken twice. A timer period that is not a whole number
+        of steps (some real-time factors) has no fixed phase and is left alone.
+        """
+        q = self.period_s * rtf / self.dt
+        if abs(q - round(q)) > 1e-6:
+            return target
+        div = self.dividers['wheel']
+        common = math.gcd(max(1, int(round(q))), div.period_steps)
+        phase = (target - (self.steps + div.steps_to_next)) % common
+        ticks, least = self._phase
+        ticks, least = ticks + 1, min(least, phase)
+        if ticks < PHASE_WINDOW_TICKS:
+            self._phase = (ticks, least)
+            return target
+        self._phase = (0, math.inf)
+        if least <= 0.5:
+            return target
+        wall0, steps0 = self._anchor
+        self._anchor = (wall0 + least * self.dt / rtf, steps0)
+        self.phase_shifts += 1
+        return target - least
 
     # -- commands -------------------------------------------------------------------------
     def actuator(self, now_ns):
@@ -405,7 +451,8 @@ class SimulatorLoop:
             'achieved_step_rate_hz': float(self._rates[0]),
             'achieved_real_time_factor': float(self._rates[1]),
             'real_time_factor': float(v['real_time_factor']), 'overruns': self.overruns,
-            'ticks': self.ticks, 'paused': v['paused'], 'plant': v['plant'],
+            'phase_shifts': self.phase_shifts, 'ticks': self.ticks, 'paused': v['paused'],
+            'plant': v['plant'],
             'tyre': v['tyre'], 'soil_profile': self.plant.config.soil.name,
             'terrain_changes': self.terrain_changes,
             'pending_terrain_changes': len(self.terrain.pending),
