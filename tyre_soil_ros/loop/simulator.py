@@ -267,13 +267,16 @@ class SimulatorLoop:
         timer's schedule. If it exceeds half a step the anchor moves that much later: the
         next stamps are later by that much (once; at most one common period), stamps stay
         increasing, and no step is taken twice. A timer period that is not a whole number
-        of steps (some real-time factors) has no fixed phase and is left alone.
+        of steps (some real-time factors) has no fixed phase and is left alone, and so is a
+        common period of one step (a 1 ms timer, or 1 kHz wheel samples).
         """
         q = self.period_s * rtf / self.dt
         if abs(q - round(q)) > 1e-6:
             return target
         div = self.dividers['wheel']
         common = math.gcd(max(1, int(round(q))), div.period_steps)
+        if common == 1:              # a sample never waits more than a step: nothing to move
+            return target
         phase = (target - (self.steps + div.steps_to_next)) % common
         ticks, least = self._phase
         ticks, least = ticks + 1, min(least, phase)
