@@ -235,6 +235,23 @@ def test_no_estimate_holds_the_pressure_inside_the_limits():
                for g in d.groups.values())
 
 
+def test_a_channel_without_an_estimate_holds_the_pressure_it_is_given():
+    planner = VehiclePlanner(V4)
+    soils = {w: LIBRARY['lete_sand'] for w in V4.wheels}
+    soils['rl'] = None                                  # rl's estimate dropped
+    pressures = {w: 250.0 for w in V4.wheels}
+    d = planner.decide(0.0, pressures, soils, holds={'rl': 180.0})
+    rear = d.groups['rear']
+    assert rear.setpoint_kpa == 180.0 and rear.binding == 'held'
+    assert d.groups['front'].binding != 'held'
+    d = planner.decide(20.0, {w: 120.0 for w in V4.wheels}, soils, holds={'rl': 100.0})
+    rear = d.groups['rear']                             # still never below the limits
+    assert rear.setpoint_kpa == pytest.approx(rear.lower_kpa) and rear.lower_kpa > 100.0
+    assert rear.binding != 'held'
+    with pytest.raises(ParameterError, match='holds'):
+        planner.decide(0.0, pressures, soils, holds={'rl': math.nan})
+
+
 def test_bad_input_is_refused():
     planner = VehiclePlanner(V4)
     soils = {w: LIBRARY['lete_sand'] for w in V4.wheels}

@@ -213,6 +213,32 @@ def test_a_rear_wheel_past_a_mapped_change_is_decided_on_the_map_until_it_estima
     assert loop.soil_for_decision('rr').n == pytest.approx(dense.n)
 
 
+def test_a_k_flagged_invalid_drops_the_wheels_soil_and_its_channel_holds_its_setpoint():
+    loop, _ = _planner()
+    loose = load_library()['paper_loose_sand']
+    width = loop.vehicle.tyre.width_m
+    for w in loop.vehicle.wheels:
+        loop.on_pressure(w, 276.0, 0)                # the CTIS still far from the target
+        loop.on_bekker(w, 'k', loose.modulus(width), True, 1)
+        loop.on_bekker(w, 'n', loose.n, True, 1)
+    loop.on_speed(10 / 3.6, 0)
+    target = loop.decide(0).decision.groups['rear'].setpoint_kpa
+    assert target < 276.0 - 20.0                     # loose sand: vent
+    loop.on_bekker('rl', 'k', loose.modulus(width), False, 2)    # a new fit on rl
+    loop.on_bekker('rl', 'n', loose.n, True, 2)
+    assert loop.soil('rl') is None and loop.rejections['invalid'] == 1
+    rear = loop.decide(0).decision.groups['rear']
+    # The last setpoint, not the lagging 276 kPa the tyre measures (nor the old soil's k).
+    assert rear.setpoint_kpa == pytest.approx(target) and rear.binding == 'held'
+    assert loop.decide(0).decision.groups['front'].binding != 'held'
+    level, message, _ = loop.status(0)
+    assert level == 'warn' and 'soil estimate dropped' in message and 'rl' in message
+    loop.on_bekker('rl', 'k', loose.modulus(width), True, 3)     # the new fit is valid
+    loop.on_bekker('rl', 'n', loose.n, True, 3)
+    assert loop.decide(0).decision.groups['rear'].binding != 'held'
+    assert 'dropped' not in loop.status(0)[1]
+
+
 # -- the vehicle planner's safety limits (the single-wheel planner's rule) ----------------
 def _moving(speed_mps=60 / 3.6, **overrides):
     values = {p.name: p.default for p in PLANNER_SCHEMA}

@@ -14,7 +14,9 @@ with ``per_wheel``; ``Vehicle.pressure_groups``):
    wheels' R = Rc + Rf (``core.mobility``) on each wheel's own soil estimate and load. The
    channels are independent in R, so the vehicle's total resistance is least when each
    channel's is. Before a wheel has a soil estimate the channel holds its pressure
-   (clamped into the interval).
+   (clamped into the interval); after its estimate was dropped (the estimator restarted its
+   fit on a new soil) it holds the pressure it was given to hold, the caller's last
+   setpoint (binding ``held``), not the tyre's pressure, which lags the setpoint.
 3. **Preview** (``preview``). The front axle's estimates are kept by route distance in a
    :class:`SoilMap`. A channel ``offset`` behind the front at route distance
    d - offset looks up the next soil change the map holds ahead of it (the front has
@@ -363,7 +365,7 @@ class VehiclePlanner:
 
     # -- the decision ---------------------------------------------------------------------
     def decide(self, speed_mps, pressures, soils, loads=None, distance_m=None,
-               soil_map: SoilMap = None, reserve_kpa=None):
+               soil_map: SoilMap = None, reserve_kpa=None, holds=None):
         """One decision; returns a :class:`VehicleDecision`.
 
         ``speed_mps``: vehicle speed; ``pressures``: wheel -> measured pressure (kPa);
@@ -371,8 +373,11 @@ class VehiclePlanner:
         ``loads``: wheel -> load (N; default the static loads); ``distance_m``: the front
         axle's route distance and ``soil_map`` the front's estimates (both needed for
         preview and the budget's look-ahead); ``reserve_kpa``: the air reserve (None:
-        unknown, taken as above the threshold). ParameterError for a missing wheel, a bad
-        value, or limits that leave a channel no admissible pressure.
+        unknown, taken as above the threshold); ``holds``: wheel -> the pressure (kPa) a
+        channel with no soil estimate for that wheel holds instead of its measured one
+        (a dropped estimate; the mean over the channel's wheels that have one).
+        ParameterError for a missing wheel, a bad value, or limits that leave a channel no
+        admissible pressure.
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -392,9 +397,14 @@ class VehiclePlanner:
         braking_hold = (reserve_kpa is not None
                         and reserve_kpa < self.compressor.reserve_threshold_kpa)
         plans = {}
+        holds = holds or {}
+        for w, kpa in holds.items():
+            check('VehiclePlanner.decide', f'holds[{w!r}]', kpa, 0.0, 2000.0, low_open=True)
         for group, wheels in self.groups.items():
+            held = [holds[w] for w in wheels if w in holds]
             plans[group] = self._plan(group, wheels, pressures, soils, loads, v_kmh,
-                                      speed_mps, distance_m, soil_map)
+                                      speed_mps, distance_m, soil_map,
+                                      sum(held) / len(held) if held else None)
         safety_pending = any(p['safety'] for p in plans.values())
         out, setpoints = {}, {}
         notes = []
@@ -447,8 +457,9 @@ class VehiclePlanner:
             notes=tuple(notes))
 
     def _plan(self, group, wheels, pressures, soils, loads, v_kmh, speed_mps, distance_m,
-              soil_map):
-        """The target of one channel before the budget (a dict)."""
+              soil_map, held=None):
+        """The target of one channel before the budget (a dict); ``held``: what it holds
+        without an estimate (None: its measured pressure)."""
         cfg = self.config
         lo, lo_name, hi, _ = self.interval(wheels, loads, v_kmh)
         p_now = sum(pressures[w] for w in wheels) / len(wheels)
@@ -459,9 +470,11 @@ class VehiclePlanner:
                 'lead_time_s': math.nan,
                 'safety': lo > p_now + cfg.deadband_kpa}
         if not estimated:
-            target = min(max(p_now, lo), hi)
+            base = p_now if held is None else held
+            target = min(max(base, lo), hi)
             plan.update(target=target, optimum=math.nan,
-                        binding=lo_name if target > p_now else 'no_estimate')
+                        binding=(lo_name if target > base else
+                                 'no_estimate' if held is None else 'held'))
             return plan
         target, binding = self.optimum(soils, loads, wheels, v_kmh, lo, hi)
         plan.update(target=target, optimum=target, binding=binding)

@@ -86,6 +86,8 @@ class VehiclePlannerLoop(LimitGuard):
         self.pressure = {w: None for w in wheels}        # (kPa, stamp)
         self.load = {w: None for w in wheels}            # (N, stamp)
         self.bekker = {w: {'k': None, 'n': None} for w in wheels}
+        #: wheel -> True while its estimate is dropped (a k flagged invalid after a valid one).
+        self.dropped = {w: False for w in wheels}
         #: wheel -> its route position (m) when its current k, n pair was completed.
         self.estimated_at = {w: None for w in wheels}
         self.offsets = {w: vehicle.offset_m(w) for w in wheels}
@@ -159,13 +161,21 @@ class VehiclePlannerLoop(LimitGuard):
         """estimate/bekker_k or bekker_n of a wheel (``stamp_ns``: the message's stamp, the
         estimate's sample); a front wheel's soil is recorded in the map at the first axle's
         distance."""
-        if key == 'k' and not (valid and value > 0.0):
-            return self.rejected(f'{wheel} bekker_k', 'invalid', f'k = {value} (valid '
-                                 f'{valid})')
+        if key == 'k' and not valid:
+            # Its producer restarted the fit on a new soil: the k held describes the soil
+            # the wheel has left. Dropped; the wheel's channel holds its last setpoint.
+            self.dropped[wheel] = self.dropped[wheel] or self.bekker[wheel]['k'] is not None
+            self.bekker[wheel]['k'] = None
+            return self.rejected(f'{wheel} bekker_k', 'invalid', f'k = {value} flagged '
+                                 'invalid (a new fit): soil estimate dropped')
+        if key == 'k' and not value > 0.0:
+            return self.rejected(f'{wheel} bekker_k', 'invalid', f'k = {value} <= 0')
         if key == 'n' and not 0.0 < value <= 3.0:
             return self.rejected(f'{wheel} bekker_n', 'out_of_range', f'n = {value}')
         b = self.bekker[wheel]
         b[key] = (value, stamp_ns)
+        if key == 'k':
+            self.dropped[wheel] = False
         # The estimator publishes k and n of one sample with the same stamp: record the pair
         # once it is complete (a new k with the previous n is no soil anyone estimated).
         complete = b['k'] is not None and b['n'] is not None and b['k'][1] == b['n'][1]
@@ -216,6 +226,13 @@ class VehiclePlannerLoop(LimitGuard):
         # wheel's position): its last soil.
         return self.soil_map.soil_at(min(here, self.soil_map.covered_m)) or own
 
+    def holds(self):
+        """wheel -> the setpoint (kPa) its channel holds while its estimate is dropped: the
+        last decided one (none before a first decision: the measured pressure)."""
+        if self.last is None:
+            return {}
+        return {w: self.last.setpoints_kpa[w] for w, gone in self.dropped.items() if gone}
+
     # -- the decision ---------------------------------------------------------------------
     def _fresh(self, item, now_ns):
         return item is not None and now_ns - item[1] <= self.values['speed_timeout_s'] * NS
@@ -237,7 +254,7 @@ class VehiclePlannerLoop(LimitGuard):
             decision = self.planner.decide(
                 speed, {w: p[0] for w, p in self.pressure.items()},
                 {w: self.soil_for_decision(w) for w in self.vehicle.wheels}, loads, distance,
-                self.soil_map, reserve)
+                self.soil_map, reserve, self.holds())
         except ParameterError as exc:
             self.rejected('decision', 'decision_failed', str(exc))
             if self.last is None:
@@ -269,6 +286,10 @@ class VehiclePlannerLoop(LimitGuard):
         problems = []
         if missing:
             problems.append('no tyre pressure yet from ' + ', '.join(missing))
+        dropped = [w for w, gone in self.dropped.items() if gone]
+        if dropped:
+            problems.append('soil estimate dropped (a k flagged invalid: a new fit) for '
+                            + ', '.join(dropped) + ': holding the setpoint')
         if self.decision_s:
             ordered = sorted(self.decision_s)
             values['decision_ms_median'] = 1e3 * ordered[len(ordered) // 2]
