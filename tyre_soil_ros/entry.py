@@ -1,9 +1,12 @@
-"""Console entry points of the nodes: the signal handlers first, then the heavy imports.
+"""Console entry points of the nodes: the signal handlers first, then rclpy and the DDS
+participant, then the node's heavy imports.
 
 ``ros2 run tyre_soil_ros <node>`` starts one of these. A SIGINT or SIGTERM is only noted from
 the very first instruction on (importing rclpy, numpy and scipy takes most of a second, and a
 Ctrl-C landing there would otherwise end the process with a KeyboardInterrupt traceback);
 :func:`tyre_soil_ros.node_main.run` then sees the note and exits 0 without spinning.
+:class:`tyre_soil_ros.node_main.Start` makes the context's DDS participant before the node's
+module is imported, so that the running loop discovers it during those imports.
 
 Before the first instruction of this module no code of the package runs: a SIGINT that lands
 while the interpreter starts (``site`` and the ROS wheels' ``.pth`` hook included) ends the

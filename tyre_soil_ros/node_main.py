@@ -30,8 +30,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+# Only rclpy before the node's own module: Start makes the DDS participant right after it
+# (the executor parameter's choices are schemas.common.EXECUTORS).
 from .loop.actions import Event
-from .schemas.common import EXECUTORS  # noqa: F401 - the executor parameter's choices
 
 
 class NodeClock:
