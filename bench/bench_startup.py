@@ -50,7 +50,8 @@ venv's executables and parameter files), written to bench/results/startup_other_
 ``--compare DIR`` measures both trees in one run, for a before/after at the same load: the
 imports of each, and each node's restarts alternated between the two trees in the same
 running loop (its other nodes from ``--tree``). Results name a tree by its commit, not its
-path.
+path. ``--markdown`` prints the tables of doc/robustness.md ("Start-up and restart time") from
+bench/results/startup.json.
 """
 
 import argparse
@@ -66,7 +67,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from common import machine_info, REPO, table, write_result  # noqa: E402
+from common import (machine_info, markdown_table, read_result, REPO, table,  # noqa: E402
+                    write_result)
 
 import numpy as np  # noqa: E402
 
@@ -417,6 +419,37 @@ def _restart_row(node, tree, runs):
     return row
 
 
+#: The tables of doc/robustness.md ("Start-up and restart time"), from startup.json.
+DOC_RESTART_COLUMNS = [('figure', 'node restarted'), ('value', 'closed loop s (median)'),
+                       ('closed_max_s', 'max s'), ('load_min', 'load average from'),
+                       ('load_max', 'to'), ('restarts', 'restarts')]
+DOC_PARTS_COLUMNS = [('figure', 'node restarted'), ('interpreter_s', 'interpreter s'),
+                     ('init_cpu_s', 'rclpy.init CPU s'), ('imports_cpu_s', 'imports CPU s'),
+                     ('construct_cpu_s', 'construction CPU s'), ('logged_s', 'built at s'),
+                     ('first_output_s', 'first output at s'), ('value', 'closed loop at s')]
+
+DOC_COMPARE_COLUMNS = [('figure', 'node restarted'), ('value', 'closed loop s (median)'),
+                       ('closed_max_s', 'max s'), ('logged_s', 'built at s'),
+                       ('first_output_s', 'first output at s'), ('load_min', 'load average from'),
+                       ('load_max', 'to')]
+
+
+def print_markdown():
+    """The tables of doc/robustness.md from bench/results/startup.json."""
+    data = read_result('startup')
+    rows = [dict(r, figure=r['node']) for r in data['restart']
+            if 'error' not in r and r.get('tree', 'this tree') == 'this tree']
+    print(markdown_table(rows, DOC_RESTART_COLUMNS))
+    print()
+    print(markdown_table(rows, DOC_PARTS_COLUMNS))
+    other = [dict(r, figure=r['node']) for r in data['restart']
+             if 'error' not in r and r.get('tree', 'this tree') != 'this tree']
+    if other:
+        print(f'\n--compare ({data.get("compare")}), the same restarts alternated with the '
+              'above:\n')
+        print(markdown_table(other, DOC_COMPARE_COLUMNS))
+
+
 def _terminate(_signum, _frame):
     raise SystemExit(143)      # SIGTERM: unwind, so that the hogs and the loop are stopped
 
@@ -442,7 +475,11 @@ def main(argv=None):
                         help='only imports and construction')
     parser.add_argument('--no-guard', dest='guard', action='store_false',
                         help='skip the time to the signal handlers')
+    parser.add_argument('--markdown', action='store_true', help='only print the tables of '
+                        'doc/robustness.md from bench/results/startup.json')
     args = parser.parse_args(argv)
+    if args.markdown:
+        return print_markdown()
     signal.signal(signal.SIGTERM, _terminate)
     tree = os.path.realpath(args.tree)
     own = tree == os.path.realpath(REPO)
