@@ -57,15 +57,52 @@ SECOND_ORDER_VARIANCE = 1e-3
 #: The measurement rows of each sensor by measurement length (1: position, 2: with velocity).
 _H_ROWS = {(sensor, dim): np.ascontiguousarray(h[:dim]) for sensor, h in H.items()
            for dim in (1, 2)}
+#: filterpy's measurement callbacks of each sensor and length: (HJacobian, Hx), made once.
+_H_FUNCS = {key: ((lambda _x, h=h: h), (lambda s_, h=h: h @ s_)) for key, h in _H_ROWS.items()}
+#: Where a sensor's rows read the state: (index, index subtracted or None) of its position
+#: and of its velocity (H is a selection, or a difference of two states: core.estimator_model).
+_H_INDEX = {sensor: tuple((int(np.flatnonzero(row == 1.0)[0]),
+                           int(np.flatnonzero(row == -1.0)[0]) if (row == -1.0).any() else None)
+                          for row in h) for sensor, h in H.items()}
+_EYE = np.eye(NX)
+
+
+def _innovation(sensor, values, x):
+    """z - H x of a sensor's measurement ``values`` (floats) at the state x, and the indices
+    its rows read (H x in plain floats: a row of H selects a state or the difference of two,
+    so these are the same numbers as the matrix product, which adds only exact zeros)."""
+    xs = x.tolist()
+    rows = _H_INDEX[sensor][:len(values)]
+    return [v - (xs[i] if j is None else xs[i] - xs[j]) for v, (i, j) in zip(values, rows)], \
+        rows
+
+
+def _innovation_covariance(rows, p, r):
+    """H P H^T + R of the rows (index pairs of :func:`_innovation`) as a flat list [a, b, d]
+    (1-D: [a]); each entry the matrix product's number (it subtracts a row of P, then a
+    column, as (H P) H^T does)."""
+    def hph(ri, rj):
+        i, k = ri
+        j, m = rj
+        if k is None:
+            return p[i, j] if m is None else p[i, j] - p[i, m]
+        if m is None:
+            return p[i, j] - p[k, j]
+        return (p[i, j] - p[k, j]) - (p[i, m] - p[k, m])
+    if len(rows) == 1:
+        return [float(hph(rows[0], rows[0]) + r[0, 0])]
+    return [float(hph(rows[0], rows[0]) + r[0, 0]), float(hph(rows[0], rows[1]) + r[0, 1]),
+            float(hph(rows[1], rows[1]) + r[1, 1])]
 
 
 def _nis(y, s):
-    """y^T S^-1 y of a 1- or 2-dimensional innovation (closed form; inf if S is not
+    """y^T S^-1 y of a 1- or 2-dimensional innovation y (floats) with S as
+    :func:`_innovation_covariance` gives it ([a] or [a, b, d]; closed form; inf if S is not
     positive definite)."""
-    if y.size == 1:
-        v = float(s[0, 0])
-        return float(y[0]) ** 2 / v if v > 0.0 else math.inf
-    a, b, _, d = s.ravel().tolist()
+    if len(y) == 1:
+        v = s[0]
+        return y[0] ** 2 / v if v > 0.0 else math.inf
+    a, b, d = s
     # S is symmetric: y0^2 / a + (y1 - b y0 / a)^2 / (d - b^2 / a), its Cholesky form (the
     # Schur complement keeps the precision an ill-conditioned S loses in a d - b^2).
     if not a > 0.0:
@@ -73,11 +110,11 @@ def _nis(y, s):
     schur = d - b * b / a
     if not schur > 0.0:
         return math.inf
-    y0, y1 = y.tolist()
+    y0, y1 = y
     return y0 * y0 / a + (y1 - b * y0 / a) ** 2 / schur
 
 
-def _motion_noise(acc, rel, dt, tau):
+def _add_motion_noise(q, acc, rel, dt, tau):
     """Process noise of the soil's unmodelled dynamics over one step: the acceleration the
     model gives the soil and sub-soil masses (acc, m/s^2, at the step's start, the same in a
     re-run whatever the cached discretisation) is uncertain by ``rel`` of itself (their mass
@@ -85,15 +122,24 @@ def _motion_noise(acc, rel, dt, tau):
     uncertainties"). That error is a force proportional to the motion, correlated over the
     transient, not white: it is taken as a white acceleration of density (rel acc)^2 2 tau
     (the white-noise equivalent of an error correlated over tau), so the velocity variance
-    it adds over a transient does not shrink with the sample rate. Nil at rest."""
-    q = np.zeros((NX, NX))
-    for i in (1, 2):
-        qa = (rel * float(acc[i])) ** 2 * 2.0 * tau
+    it adds over a transient does not shrink with the sample rate. Nil at rest. Returns
+    q plus that noise (a new array; only its eight entries are added to)."""
+    q = q.copy()
+    a1, a2 = acc[1:].tolist()
+    for i, a in ((1, a1), (2, a2)):
+        qa = (rel * a) ** 2 * 2.0 * tau
         # Discrete white-noise acceleration: [[dt^3/3, dt^2/2], [dt^2/2, dt]] qa.
-        q[i, i] = qa * dt ** 3 / 3.0
-        q[i, i + 3] = q[i + 3, i] = qa * dt * dt / 2.0
-        q[i + 3, i + 3] = qa * dt
+        c = qa * dt * dt / 2.0
+        q[i, i] += qa * dt ** 3 / 3.0
+        q[i, i + 3] += c
+        q[i + 3, i] += c
+        q[i + 3, i + 3] += qa * dt
     return q
+
+
+def _motion_noise(acc, rel, dt, tau):
+    """The noise of :func:`_add_motion_noise` alone (an 8 x 8 matrix)."""
+    return _add_motion_noise(np.zeros((NX, NX)), acc, rel, dt, tau)
 
 
 @dataclass(frozen=True)
@@ -148,6 +194,7 @@ class SoilStiffnessEKF:
         self._time_s = 0.0
         self._pressure_input = None
         self._health = Consistency()
+        self._gates = (None, {})        # (gating, {dim: gate threshold})
         self._config = config
         self._pressure_kpa = config.pressure_kpa
         self._set_priors()
@@ -372,23 +419,26 @@ class SoilStiffnessEKF:
         self._unloaded = abs(load_n) < self._config.unloaded_fraction * \
             self._config.nominal_load_n
         x = self._ekf.x
-        ad, bd, dad_t, dbd_t, dad_m, dbd_m = self.model.transition(dt, x[6], x[7], contact)
-        jac = np.eye(NX)
-        jac[:6, :6] = ad
+        theta, mu = x[6].item(), x[7].item()        # plain floats: cheaper arithmetic
         xm = x[:6]
-        jac[:6, 6] = dad_t @ xm + dbd_t @ u
-        jac[:6, 7] = dad_m @ xm + dbd_m @ u
+        # Ad, f(x, u) = Ad x + Bd u and the Jacobian's ln K and mu columns (transition's
+        # matrices applied to x and u, core/estimator_model.py).
+        ad, fx, jac_theta, jac_mu = self.model.propagate(dt, theta, mu, contact, xm, u)
+        jac = _EYE.copy()
+        jac[:6, :6] = ad
+        jac[:6, 6] = jac_theta
+        jac[:6, 7] = jac_mu
         nxt = x.copy()
-        nxt[:6] = ad @ xm + bd @ u
+        nxt[:6] = fx
         self._next = nxt
         self._ekf.F = jac
         q = self._process_noise(dt, contact)
         rel = self._config.dynamics_rel_sigma
         if rel > 0.0:
-            acc = self.model.acceleration(xm, u, x[6], x[7], contact)
-            q = q + _motion_noise(acc, rel, dt, self._config.dynamics_correlation_s)
+            acc = self.model.acceleration(xm, u, theta, mu, contact)
+            q = _add_motion_noise(q, acc, rel, dt, self._config.dynamics_correlation_s)
         p_tt = self._ekf.P[6, 6]
-        floor = self._unidentified_variance(load_n, x[6])
+        floor = self._unidentified_variance(load_n, theta)
         if p_tt > SECOND_ORDER_VARIANCE and not floor:
             # Second-order EKF term (Athans, Wishner & Bertolini 1968; Bar-Shalom et al. 2001
             # sec. 10.3) of the scalar parameter ln K: the transition's curvature in it,
@@ -397,7 +447,7 @@ class SoilStiffnessEKF:
             # once it is. Measured on dense sand (K 12.6 times the prior), 3 s run: it
             # halves the samples above the NEES bound after the load step (12.8 -> 6.2 %);
             # the rest is the first-order linearisation's (doc/estimator.md).
-            d2a, d2b = self.model.second_derivative(dt, x[6], x[7], contact)
+            d2a, d2b = self.model.second_derivative(dt, theta, mu, contact)
             f_tt = d2a @ xm + d2b @ u
             q = q.copy()
             q[:6, :6] += 0.5 * np.outer(f_tt, f_tt) * p_tt * p_tt
@@ -505,14 +555,15 @@ class SoilStiffnessEKF:
                 dim == 2 and abs(values[1]) > VELOCITY_LIMIT_MPS):
             self._count('impossible')
             return self._result(False, 'impossible', np.full(dim, np.nan), dim)
-        h = _H_ROWS[sensor, dim]
         r = self._r[sensor, dim]
-        x, p = self._ekf.x, self._ekf.P
-        y = z - h @ x
-        nis = _nis(y, h @ p @ h.T + r)
+        ekf = self._ekf
+        # z - H x and H P H^T + R in plain floats (the same numbers as the matrix products;
+        # filterpy's update computes its own).
+        y, rows = _innovation(sensor, values, ekf.x)
+        nis = _nis(y, _innovation_covariance(rows, ekf.P, r))
         gating = self._config.gating
         forced = False
-        if not nis <= gating.threshold(dim):
+        if not nis <= self._gate(gating, dim):
             self._count('gated')
             verdict, diverged = self._health.gate(sensor, nis, dim, self._steps, gating)
             if diverged:
@@ -527,7 +578,8 @@ class SoilStiffnessEKF:
             self.inflate()
             forced = True
         self._health.accept(sensor)
-        p = self._ekf.P
+        p = ekf.P
+        cfg = self._config
         if self.hold_parameters or self._unloaded:
             # ln K and the mass scale held (consider parameters, as mu below): after a
             # phase the model does not describe (a touch-down), its transient must not be
@@ -535,9 +587,9 @@ class SoilStiffnessEKF:
             p[6:, :6] = 0.0
             p[:6, 6:] = 0.0
             self._count('parameters_held')
-        elif p[6, 6] > self._config.mass_learning_sigma ** 2 or (
-                self._config.mass_learning_motion > 0.0
-                and not self._soil_moving(self._config.mass_learning_motion)):
+        elif p[6, 6] > cfg.mass_learning_sigma ** 2 or (
+                cfg.mass_learning_motion > 0.0
+                and not self._soil_moving(cfg.mass_learning_motion)):
             # While K is still uncertain, mu is a "consider" parameter (Schmidt): its
             # uncertainty widens the prediction through the Jacobian but the update does not
             # move it (zero cross-covariance, hence zero gain). Otherwise a stiffness error
@@ -549,13 +601,13 @@ class SoilStiffnessEKF:
             p[7, :7] = 0.0
             p[:7, 7] = 0.0
             self._count('mass_considered')
-        self._ekf.update(z, lambda _x: h, lambda s_: h @ s_, R=r)
+        h_jacobian, hx = _H_FUNCS[sensor, dim]
+        ekf.update(z, h_jacobian, hx, R=r)
         self._last_z[sensor] = z
         if not forced and self._health.record(nis, dim, gating):
             self._nis_diverged()
         # Joseph form keeps P positive semi-definite; symmetrise the rounding here and leave
         # the full health check (finite, Cholesky, range) to the next predict.
-        ekf = self._ekf
         ekf.P = 0.5 * (ekf.P + ekf.P.T)
         # An update near the gate can move ln K past its range as a prediction can (found
         # by test/core/test_properties.py): clamped here too.
@@ -565,6 +617,17 @@ class SoilStiffnessEKF:
         if forced:
             return self._result(True, 'model_change', y, dim, nis)
         return self._result(True, 'ok', y, dim, nis)
+
+    def _gate(self, gating, dim):
+        """The gate of a ``dim``-dimensional update (Gating.threshold: a chi-square quantile
+        for 1-D), once per gating settings."""
+        cache = self._gates
+        if cache[0] is not gating:
+            cache = self._gates = (gating, {})
+        threshold = cache[1].get(dim)
+        if threshold is None:
+            threshold = cache[1][dim] = gating.threshold(dim)
+        return threshold
 
     def _result(self, accepted, reason, y, dim, nis=math.nan):
         res = UpdateResult(accepted=accepted, reason=reason, nis=float(nis), dof=dim,

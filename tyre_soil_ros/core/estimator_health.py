@@ -25,6 +25,7 @@ class Consistency:
 
     def __init__(self):
         self._gated_step = {}
+        self._bounds = (None, None)     # (gating, its nis_bounds(2))
         self.last_nis_window_mean = math.nan
         self.reset()
 
@@ -107,7 +108,9 @@ class Consistency:
             return False
         mean = sum(values) / len(values)
         values.clear()
-        low, high = g.nis_bounds(2)
+        if self._bounds[0] is not g:
+            self._bounds = (g, g.nis_bounds(2))     # chi-square quantiles: once per gating
+        low, high = self._bounds[1]
         diverged = False
         if mean > high:
             self._windows_high += 1
@@ -130,14 +133,27 @@ def state_problem(x, p):
     # which is as absurd a covariance): one reduction instead of an array of flags.
     if not (math.isfinite(float(x.sum())) and math.isfinite(float(p.sum()))):
         return 'non_finite_state'
-    a = np.abs(x[:6])
-    if a[:3].max() > 2.0 * POSITION_LIMIT_M[1] or a[3:].max() > 2.0 * VELOCITY_LIMIT_MPS:
+    m = x[:6].tolist()      # plain floats: six of them are cheaper than array reductions
+    if max(map(abs, m[:3])) > 2.0 * POSITION_LIMIT_M[1] or \
+            max(map(abs, m[3:])) > 2.0 * VELOCITY_LIMIT_MPS:
         return 'state_out_of_range'
-    try:
-        np.linalg.cholesky(p)
-    except np.linalg.LinAlgError:
+    # LAPACK's Cholesky (dpotrf, lower, as numpy.linalg.cholesky) called directly: its info
+    # is > 0 when p is not positive definite; the factor is not needed (numpy's wrapper
+    # costs 6 times the factorisation of an 8 x 8 matrix).
+    if _potrf()(p, lower=1)[1] != 0:
         return 'covariance_not_pd'
     return None
+
+
+_LAPACK = []
+
+
+def _potrf():
+    """scipy's LAPACK dpotrf, looked up once (scipy.linalg is loaded with filterpy)."""
+    if not _LAPACK:
+        from scipy.linalg import lapack
+        _LAPACK.append(lapack.dpotrf)
+    return _LAPACK[0]
 
 
 def clamp_parameters(x, config):
@@ -147,16 +163,33 @@ def clamp_parameters(x, config):
     ln K cannot make K negative; a K outside the plausible range is clamped - an
     unidentifiably stiff soil (sinkage below the sensor noise) drives it up without bound.
     """
+    lo, hi, mu_max = _log_limits(config)
+    theta, mu = x[6], x[7]
+    if lo <= theta <= hi and abs(mu) <= mu_max:
+        return ()                   # the common case: nothing to clamp
     clamped = []
-    lo, hi = math.log(config.stiffness_min_n_per_m), math.log(config.stiffness_max_n_per_m)
-    if not lo <= x[6] <= hi:
-        x[6] = min(max(x[6], lo), hi)
+    if not lo <= theta <= hi:
+        x[6] = min(max(theta, lo), hi)
         clamped.append('stiffness_clamped')
-    mu_max = math.log(config.mass_scale_limit)
-    if abs(x[7]) > mu_max:
-        x[7] = min(max(x[7], -mu_max), mu_max)
+    if abs(mu) > mu_max:
+        x[7] = min(max(mu, -mu_max), mu_max)
         clamped.append('mass_scale_clamped')
     return clamped
+
+
+_LIMITS = {}
+
+
+def _log_limits(config):
+    """(ln K_min, ln K_max, ln mass_scale_limit) of a config, computed once per config
+    (an EstimatorConfig is frozen; a few are alive at a time)."""
+    key = (config.stiffness_min_n_per_m, config.stiffness_max_n_per_m, config.mass_scale_limit)
+    limits = _LIMITS.get(key)
+    if limits is None:
+        if len(_LIMITS) >= 64:
+            _LIMITS.clear()
+        limits = _LIMITS[key] = (math.log(key[0]), math.log(key[1]), math.log(key[2]))
+    return limits
 
 
 def chi2_bounds(dof, probability=0.95):

@@ -59,6 +59,9 @@ class AugmentedModel:
         #: contact -> (Aw, As0, As1, Bw, Bs): in contact, and airborne (no tyre force and no
         #: actuator force: core/plant.py's unilateral contact).
         self._parts = {contact: self._matrices(e, contact) for contact in (True, False)}
+        #: contact -> the accelerations' rows of those parts (lower halves, contiguous).
+        self._lower = {contact: tuple(np.ascontiguousarray(m[3:]) for m in parts)
+                       for contact, parts in self._parts.items()}
         self._cache = None
 
     def _matrices(self, e, contact):
@@ -115,10 +118,9 @@ class AugmentedModel:
     def acceleration(self, x, u, theta, mu, contact=True):
         """Accelerations [Zw'', Zs'', Zss''] of the model at the mechanical state x (6) and
         the inputs u: the lower rows of A(theta, mu) x + B(mu) u (no discretisation)."""
-        aw, as0, as1, bw, bs = self._parts[contact]
+        aw, as0, as1, bw, bs = self._lower[contact]
         em = math.exp(-mu)
-        return ((aw[3:] + em * (as0[3:] + math.exp(theta) * as1[3:])) @ x
-                + (bw[3:] + em * bs[3:]) @ u)
+        return (aw + em * (as0 + math.exp(theta) * as1)) @ x + (bw + em * bs) @ u
 
     def second_derivative(self, dt, theta, mu, contact=True):
         """(d2Ad/dtheta2, d2Bd/dtheta2) at (theta, mu): central differences of the exact ZOH
@@ -150,6 +152,29 @@ class AugmentedModel:
         few: stamps on a jittery clock give many distinct dt, see ``SoilStiffnessEKF.predict``;
         at most ``CACHE_STEPS``, the oldest dropped first).
         """
+        c = self._entry(dt, theta, mu, contact)
+        _, theta_c, mu_c, ad, bd, dad_t, dbd_t, dad_m, dbd_m = c[:9]
+        d_t, d_m = theta - theta_c, mu - mu_c
+        return (ad + d_t * dad_t + d_m * dad_m, bd + d_t * dbd_t + d_m * dbd_m,
+                dad_t, dbd_t, dad_m, dbd_m)
+
+    def propagate(self, dt, theta, mu, contact, x, u):
+        """What a prediction needs of :meth:`transition` at the mechanical state x (6) and
+        inputs u: (Ad, Ad x + Bd u, dAd/dtheta x + dBd/dtheta u, dAd/dmu x + dBd/dmu u), the
+        same numbers in fewer array operations: the cached [Ad Bd] and its two derivatives
+        are one 18 x 8 matrix, corrected in its first six rows and applied to x and u at once.
+        Ad is a view, valid until the next call."""
+        c = self._entry(dt, theta, mu, contact)
+        theta_c, mu_c, base, work = c[1], c[2], c[9], c[10]
+        d_t, d_m = theta - theta_c, mu - mu_c
+        work[:6] = base[:6] + d_t * base[6:12] + d_m * base[12:]
+        r = work[:, :6] @ x + work[:, 6:] @ u
+        return work[:6, :6], r[:6], r[6:12], r[12:]
+
+    def _entry(self, dt, theta, mu, contact):
+        """The cache entry of step dt at (theta, mu), refreshed past ``refresh_tolerance``:
+        (dt, theta_c, mu_c, Ad, Bd, dAd/dtheta, dBd/dtheta, dAd/dmu, dBd/dmu, stacked
+        [Ad Bd; derivatives] (18 x 8), its working copy)."""
         if self._cache is None:
             self._cache = {}
         key = dt if contact else (dt, False)
@@ -166,13 +191,11 @@ class AugmentedModel:
             phi = self.zoh(dt, theta, mu, contact)
             d_theta = (self.zoh(dt, theta + h, mu, contact) - phi) / h
             d_mu = (self.zoh(dt, theta, mu + h, contact) - phi) / h
+            base = np.vstack([phi, d_theta, d_mu])
             c = self._cache[key] = (dt, theta, mu, phi[:, :6], phi[:, 6:], d_theta[:, :6],
-                                    d_theta[:, 6:], d_mu[:, :6], d_mu[:, 6:])
+                                    d_theta[:, 6:], d_mu[:, :6], d_mu[:, 6:], base, base.copy())
             self._counters['discretisations'] = self._counters.get('discretisations', 0) + 1
-        _, theta_c, mu_c, ad, bd, dad_t, dbd_t, dad_m, dbd_m = c
-        d_t, d_m = theta - theta_c, mu - mu_c
-        return (ad + d_t * dad_t + d_m * dad_m, bd + d_t * dbd_t + d_m * dbd_m,
-                dad_t, dbd_t, dad_m, dbd_m)
+        return c
 
 
 def process_noise(dt, bd, noise, q_scale, accel_scale=1.0):
