@@ -94,35 +94,74 @@ def _cdr_stamp_end(data):
 def cdr_joint(data, name):
     """(stamp ns, [position] or [position, velocity]) of a serialized one-joint JointState
     named ``name`` (bytes) with one position and at most one velocity, all finite; None for
-    any other message (then :func:`deserialize` and :func:`read_joint_state` say why)."""
+    any other message (then :func:`deserialize` and :func:`read_joint_state` say why).
+
+    A message of a shape read before (its length, frame_id length and name) is read with one
+    struct of that layout (counts, name and values at their offsets, the padding skipped);
+    any other goes through the CDR rules (:func:`_cdr_joint_parse`)."""
     try:
         if data[:2] != _CDR_LE:
             return None
-        stamp, o = _cdr_stamp_end(data)
-        o += -o & 3
-        if _U32.unpack_from(data, o)[0] != 1:                      # one name
-            return None
-        length = _U32.unpack_from(data, o + 4)[0]
-        if data[o + 8:o + 7 + length] != name:
-            return None
-        o += 8 + length
-        o += -o & 3
-        if _U32.unpack_from(data, o)[0] != 1:                      # one position
-            return None
-        o += 4
-        o += -(o - 4) & 7                                          # doubles: 8 from the body
-        z = [_F64.unpack_from(data, o)[0]]
-        o += 8
-        count = _U32.unpack_from(data, o)[0]                       # velocities: 0 or 1
-        if count == 1:
-            o += 4
-            o += -(o - 4) & 7
-            z.append(_F64.unpack_from(data, o)[0])
-        elif count:
-            return None
+        sec, nanosec, length = _HEADER.unpack_from(data, 4)
+        layout = _JOINT_LAYOUTS.get((len(data), length, name))
+        if layout is None:
+            return _cdr_joint_parse(data, name)
+        fields, expected = layout
+        v = fields.unpack_from(data, 16 + length)
+        if v[:4] != expected or v[5] != len(v) - 6:        # velocity count: 0 or 1
+            return _cdr_joint_parse(data, name)
+        z = [v[4]] if len(v) == 6 else [v[4], v[6]]
     except struct.error:
         return None
-    return (stamp, z) if all(map(math.isfinite, z)) else None
+    return (sec * 1_000_000_000 + nanosec, z) if all(map(math.isfinite, z)) else None
+
+
+#: (message length, frame_id length, name) -> (struct of the message after the frame_id:
+#: name count, name length, name, position count, position, velocity count(, velocity);
+#: the first four as they must be).
+_JOINT_LAYOUTS = {}
+
+
+def _cdr_joint_parse(data, name):
+    """:func:`cdr_joint` by the CDR rules; notes the layout of a message it reads."""
+    stamp, o = _cdr_stamp_end(data)
+    start = o
+    o += -o & 3
+    names_at = o
+    if _U32.unpack_from(data, o)[0] != 1:                      # one name
+        return None
+    length = _U32.unpack_from(data, o + 4)[0]
+    if data[o + 8:o + 7 + length] != name:
+        return None
+    o += 8 + length
+    o += -o & 3
+    count_at = o
+    if _U32.unpack_from(data, o)[0] != 1:                      # one position
+        return None
+    o += 4
+    o += -(o - 4) & 7                                          # doubles: 8 from the body
+    at = o
+    z = [_F64.unpack_from(data, o)[0]]
+    o += 8
+    count = _U32.unpack_from(data, o)[0]                       # velocities: 0 or 1
+    vel_at = 0
+    if count == 1:
+        o += 4
+        o += -(o - 4) & 7
+        vel_at = o
+        z.append(_F64.unpack_from(data, o)[0])
+    elif count:
+        return None
+    if not all(map(math.isfinite, z)):
+        return None
+    if len(_JOINT_LAYOUTS) < 16:
+        fmt = (f'<{names_at - start}xII{length}s{count_at - names_at - 8 - length}xI'
+               f'{at - count_at - 4}xdI')
+        if vel_at:
+            fmt += f'{vel_at - at - 12}xd'
+        _JOINT_LAYOUTS[len(data), start - 16, name] = (
+            struct.Struct(fmt), (1, length, name + b'\x00', 1))
+    return stamp, z
 
 
 def cdr_force(data):

@@ -28,6 +28,26 @@ def test_joint_state_read_from_its_bytes(frame, name, velocity):
     assert conv.stamp_to_ns(back.header.stamp) == STAMP_NS
 
 
+@pytest.mark.parametrize('frame', ['', 'abc', 'base_link_12'])
+@pytest.mark.parametrize('velocity', [[], [-0.25]])
+def test_a_joint_state_of_a_shape_read_before_is_read_by_its_layout(frame, velocity):
+    # The first message of a shape is parsed by the CDR rules and its layout noted; the next
+    # ones of that shape (other stamps and values) are read by the layout: the same answers.
+    def data(stamp_ns, position, vel, name='wheel'):
+        msg = conv.make_joint_state(conv.ns_to_stamp(stamp_ns), [name], [position], vel)
+        msg.header.frame_id = frame
+        return serialize_message(msg)
+    conv.cdr_joint(data(STAMP_NS, 0.5, velocity), b'wheel')
+    assert any(key[1] == len(frame) + 1 for key in conv._JOINT_LAYOUTS)
+    for k in range(5):
+        vel = [v * k for v in velocity]
+        assert conv.cdr_joint(data(STAMP_NS + k, -0.01 * k, vel), b'wheel') == (
+            STAMP_NS + k, [-0.01 * k] + vel)
+    # Same length, frame and asked-for name, but another joint name: not this layout's.
+    assert conv.cdr_joint(data(STAMP_NS, 0.1, velocity, name='wheeX'), b'wheel') is None
+    assert conv.cdr_joint(data(STAMP_NS, math.nan, velocity), b'wheel') is None
+
+
 @pytest.mark.parametrize('change', ['two_names', 'two_positions', 'two_velocities', 'nan',
                                     'inf_velocity', 'truncated', 'big_endian'])
 def test_joint_state_outside_the_common_case_is_left_to_the_full_reader(change):

@@ -195,6 +195,9 @@ class EstimatorFrontEnd:
         v = self.values
         self._max_age_ns = int(v['max_stamp_age_s'] * NS)
         self._max_future_ns = int(v['max_future_s'] * NS)
+        # Read per measurement: the same products as v[...] * NS, once per change.
+        self._sensor_timeout_ns = v['sensor_timeout_s'] * NS
+        self._force_timeout_ns = v['force_timeout_s'] * NS
 
     # -- inputs ---------------------------------------------------------------------------
     def _accept(self, topic, stamp_ns, error):
@@ -254,7 +257,7 @@ class EstimatorFrontEnd:
             return 0.0
         history = self._forces[v['force_input']]
         age = history.age_ns(t_ns)
-        if age is None or age > v['force_timeout_s'] * NS:
+        if age is None or age > self._force_timeout_ns:
             return 0.0
         return history.at(t_ns)
 
@@ -421,7 +424,7 @@ class EstimatorFrontEnd:
         (None before, and for a stamp older than the last output's)."""
         t = entry.t_ns
         if (self._out_stamp is not None and t < self._out_stamp) or not self._all_reported(
-                entry.sensors()):
+                entry.measurements):
             return None
         if self.bekker.due(t):
             self._sample_bekker(t)
@@ -467,9 +470,13 @@ class EstimatorFrontEnd:
         self.filter.predict((t1 - t0) / NS, self.load_at(t0), self.force_at(t0),
                             contact=self.airborne_ns is None)
 
-    def _all_reported(self, sensors):
-        """Every live position sensor is among ``sensors`` (those measured at a stamp)."""
-        timeout = self.values['sensor_timeout_s'] * NS
+    def _all_reported(self, measurements):
+        """Every live position sensor is among those of ``measurements`` (a stamp's
+        ``[(sensor, z), ...]``)."""
+        if len(measurements) == 2 and measurements[0][0] != measurements[1][0]:
+            return True             # the common case: both sensors (there are two)
+        sensors = {m[0] for m in measurements}
+        timeout = self._sensor_timeout_ns
         now = self._now
         for sensor in POSITION_SENSORS:
             if sensor in sensors:
@@ -493,7 +500,7 @@ class EstimatorFrontEnd:
         if self.filter_time_ns is None:
             return None
         silence = self.silence_ns()
-        if silence is None or silence <= self.values['sensor_timeout_s'] * NS:
+        if silence is None or silence <= self._sensor_timeout_ns:
             return None
         now = self._clock()
         if now <= self.filter_time_ns or (self._forecast_ns is not None
