@@ -137,12 +137,19 @@ def _add_motion_noise(q, acc, rel, dt, tau):
     return q
 
 
+def _symmetric(p):
+    """0.5 (P + P^T), in one new array (the same numbers)."""
+    s = p + p.T
+    s *= 0.5
+    return s
+
+
 def _motion_noise(acc, rel, dt, tau):
     """The noise of :func:`_add_motion_noise` alone (an 8 x 8 matrix)."""
     return _add_motion_noise(np.zeros((NX, NX)), acc, rel, dt, tau)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class UpdateResult:
     """Outcome of one measurement update."""
 
@@ -515,7 +522,7 @@ class SoilStiffnessEKF:
         """Symmetrise P, check it is positive definite, the state finite and K plausible;
         re-initialise on the latest measurements if not, clamp K and the mass scale."""
         ekf = self._ekf
-        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        ekf.P = _symmetric(ekf.P)
         reason = state_problem(ekf.x, ekf.P)
         if reason is None:
             for key in clamp_parameters(ekf.x, self._config):
@@ -608,7 +615,7 @@ class SoilStiffnessEKF:
             self._nis_diverged()
         # Joseph form keeps P positive semi-definite; symmetrise the rounding here and leave
         # the full health check (finite, Cholesky, range) to the next predict.
-        ekf.P = 0.5 * (ekf.P + ekf.P.T)
+        ekf.P = _symmetric(ekf.P)
         # An update near the gate can move ln K past its range as a prediction can (found
         # by test/core/test_properties.py): clamped here too.
         for key in clamp_parameters(ekf.x, self._config):

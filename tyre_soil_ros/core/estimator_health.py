@@ -41,16 +41,18 @@ class Consistency:
     def snapshot(self):
         """Everything :meth:`restore` needs to go back to this moment (for a re-run of the
         filter from a late measurement's time)."""
-        return (dict(self._gated_step), dict(self._rejections_in_row), list(self._window),
-                self._windows_high, self.nis_state, self.nis_ema, self.q_scale,
-                self.last_nis_window_mean)
+        # The window by reference and length: it is only appended to, and replaced (never
+        # cleared in place) when it ends, so its first n values stay what they were.
+        return (dict(self._gated_step), dict(self._rejections_in_row),
+                (self._window, len(self._window)), self._windows_high, self.nis_state,
+                self.nis_ema, self.q_scale, self.last_nis_window_mean)
 
     def restore(self, snap):
         """Go back to a :meth:`snapshot`."""
         (gated, in_row, window, self._windows_high, self.nis_state, self.nis_ema,
          self.q_scale, self.last_nis_window_mean) = snap
         self._gated_step, self._rejections_in_row = dict(gated), dict(in_row)
-        self._window = list(window)
+        self._window = window[0][:window[1]]
 
     def reopen(self):
         """Start the NIS window and the divergence count again (covariance re-opened)."""
@@ -107,7 +109,7 @@ class Consistency:
         if len(values) < g.nis_window:
             return False
         mean = sum(values) / len(values)
-        values.clear()
+        self._window = []               # a new list: snapshots keep the old one
         if self._bounds[0] is not g:
             self._bounds = (g, g.nis_bounds(2))     # chi-square quantiles: once per gating
         low, high = self._bounds[1]

@@ -529,6 +529,8 @@ class EstimatorFrontEnd:
         silence = self.silence_ns(now)
         if silence is None or silence > self.values['invalid_after_s'] * NS:
             return False
+        if not stiffness and estimate is None:
+            return bool(self.filter.valid)      # what estimate().valid says, without one
         e = self.filter.estimate() if estimate is None else estimate
         if not e.valid:
             return False
