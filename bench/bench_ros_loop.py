@@ -3,7 +3,8 @@
     python bench/bench_ros_loop.py [--quick] [--window S]
 
 Starts the real executables (simulator, estimator, controller; ``bringup.loop_commands`` /
-``Loop``, with PYTHONPATH = this source tree) on a private ROS_DOMAIN_ID (80-99), and an
+``Loop``, with PYTHONPATH = this source tree) on a private ROS_DOMAIN_ID (BENCH_DOMAIN_BASE,
+default 80, plus 0-17: set it so parallel runs do not share a domain), and an
 in-process peer (this script) that subscribes to ``sensors/wheel``, ``command/tyre_pressure``
 and ``/diagnostics`` and stamps each arrival with the system clock (the clock the nodes stamp
 with: no sim time, real_time_factor 1, one machine). After the controller answers and a 1 s
