@@ -83,6 +83,26 @@ def test_transition_is_the_core_zoh(profiles):
     assert np.max(np.abs(bd - bd_ref)) / np.max(np.abs(bd_ref)) < 1e-4
 
 
+def test_propagate_applies_the_transition_to_the_state_and_inputs(profiles):
+    """What a prediction takes from the model in one stacked product (propagate) is the
+    transition's matrices applied to x and u: Ad, Ad x + Bd u and the Jacobian's ln K and mu
+    columns, at the reference and corrected to first order between refreshes, in and out of
+    contact. (The same sums of the same products: 1e-13 relative allows a BLAS that orders a
+    row's six terms otherwise.)"""
+    est = SoilStiffnessEKF(EstimatorConfig(soil=profiles['paper_loose_sand']))
+    x = np.array([0.061, 0.031, 0.009, 0.02, -0.013, 0.004])
+    u = np.array([16_929.0, -250.0])
+    theta, mu = math.log(3e5), 0.2
+    for contact in (True, False):
+        for d in (0.0, 0.002, -0.004, 0.02):        # 0.02: past the refresh tolerance
+            ad, bd, dad_t, dbd_t, dad_m, dbd_m = est.model.transition(
+                0.001, theta + d, mu - d, contact)
+            got = est.model.propagate(0.001, theta + d, mu - d, contact, x, u)
+            for value, ref in zip(got, (ad, ad @ x + bd @ u, dad_t @ x + dbd_t @ u,
+                                        dad_m @ x + dbd_m @ u)):
+                np.testing.assert_allclose(value, ref, rtol=1e-13, atol=0.0)
+
+
 @pytest.mark.parametrize('soil', ['dry_sand_lll', 'lete_sand', 'sandy_loam_michigan_11'])
 def test_converges_on_seeded_data(profiles, soil):
     """K within 3 % and sinkage RMSE at most half the raw sensor error after the transient.

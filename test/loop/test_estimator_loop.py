@@ -505,12 +505,12 @@ def test_a_late_measurement_re_runs_the_filter_to_the_in_order_result(rig, monke
     re-run, first-order corrected in between: error O(refresh_tolerance^2) = 1e-4 relative,
     core/estimator_model.py) 5e-4 on K (measured 1.9e-4) and 1 um on the sinkage."""
     if not cached:
-        transition = AugmentedModel.transition
-
-        def exact(model, *args):
-            model.clear_cache()
-            return transition(model, *args)
-        monkeypatch.setattr(AugmentedModel, 'transition', exact)
+        # Both ways into the cached discretisation (the filter's prediction uses propagate).
+        for name in ('transition', 'propagate'):
+            def exact(model, *args, _method=getattr(AugmentedModel, name)):
+                model.clear_cache()
+                return _method(model, *args)
+            monkeypatch.setattr(AugmentedModel, name, exact)
     # Cached: 1e-4 relative on the 33 mm sinkage is 3.3 um (4 um allowed; 1.6 um measured
     # with the default damped sub-soil).
     rel, dz = (5e-4, 4e-6) if cached else (1e-12, 1e-15)
