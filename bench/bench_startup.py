@@ -50,8 +50,13 @@ venv's executables and parameter files), written to bench/results/startup_other_
 ``--compare DIR`` measures both trees in one run, for a before/after at the same load: the
 imports of each, and each node's restarts alternated between the two trees in the same
 running loop (its other nodes from ``--tree``). Results name a tree by its commit, not its
-path. ``--markdown`` prints the tables of doc/robustness.md ("Start-up and restart time") from
-bench/results/startup.json.
+path. The nodes and the observer run with bringup's environment (``node_environment``: the
+shipped Fast DDS profile unless FASTRTPS_DEFAULT_PROFILES_FILE is set). ``--restart-env
+NAME=VALUE`` alternates every restart with one whose node gets NAME=VALUE too (an empty VALUE
+removes NAME: ``--restart-env FASTRTPS_DEFAULT_PROFILES_FILE=`` restarts every other node
+without the profile, in a loop with it), written to bench/results/startup_env.json.
+``--markdown`` prints the tables of doc/robustness.md ("Start-up and restart time") from
+bench/results/startup.json and startup_env.json.
 """
 
 import argparse
@@ -67,8 +72,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from common import (machine_info, markdown_table, read_result, REPO, table,  # noqa: E402
-                    write_result)
+from common import (machine_info, markdown_table, read_result, REPO, result_path,  # noqa: E402
+                    table, write_result)
 
 import numpy as np  # noqa: E402
 
@@ -340,23 +345,35 @@ def _tree_env(env, tree):
     return dict(env, PYTHONPATH=tree + env['PYTHONPATH'][len(REPO):])
 
 
-def measure_restart(node, restarts, domain_id, trees=(REPO,)):
+def _variant_env(env, extra):
+    """``env`` with ``extra`` (NAME: value; an empty value removes NAME)."""
+    env = dict(env, **{k: v for k, v in extra.items() if v})
+    for name in [k for k, v in extra.items() if not v]:
+        env.pop(name, None)
+    return env
+
+
+def measure_restart(node, restarts, domain_id, trees=(REPO,), variants=None):
     """Kill ``node`` in the running default loop and start it again, ``restarts`` times from
     each of ``trees`` in turn (the loop's other nodes run from the first): one row per tree,
-    the trees' restarts interleaved, so that they see the same load."""
+    the trees' restarts interleaved, so that they see the same load. ``variants`` (tree,
+    extra environment) pairs instead of ``trees`` also vary the restarted node's environment."""
     from bench_ros_loop import LOG_DIR, LoopPeer, node_env
-    from tyre_soil_ros.bringup import Loop, loop_commands
-    envs = [_tree_env(node_env(domain_id), tree) for tree in trees]
+    from tyre_soil_ros.bringup import Loop, loop_commands, node_environment
+    variants = variants or [(tree, {}) for tree in trees]
+    # Each restart's environment as bringup gives it (the DDS profile), then the variant's.
+    envs = [_variant_env(node_environment(_tree_env(node_env(domain_id), tree)), extra)
+            for tree, extra in variants]
     log_dir = os.path.join(LOG_DIR, f'restart_{node}')
     loop = Loop(loop_commands(), env=envs[0], log_dir=log_dir)
     log_path = os.path.join(log_dir, f'{node}.log')
     peer = LoopPeer(domain_id)
-    runs = [[] for _ in trees]
+    runs = [[] for _ in variants]
     try:
         loop.start()
         if not peer.spin_for(30.0, until=lambda: len(peer.command) >= 20):
             return [{'figure': f'{node}: restart to closed loop', 'error': 'no commands'}]
-        for i in range(restarts * len(trees)):
+        for i in range(restarts * len(variants)):
             proc = loop.processes[node]
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
@@ -364,7 +381,7 @@ def measure_restart(node, restarts, domain_id, trees=(REPO,)):
             peer.clear()
             offset = os.path.getsize(log_path)
             load = os.getloadavg()[0]
-            loop.env = envs[i % len(trees)]
+            loop.env = envs[i % len(variants)]
             t0 = time.time_ns()
             loop.spawn(node)
 
@@ -385,11 +402,18 @@ def measure_restart(node, restarts, domain_id, trees=(REPO,)):
             run['closed_s'] = (min(r for r, s in peer.command if s in wheel) - t0) / 1e9
             peer.spin_for(2.0)
             run.update(startup_parts(log_path, offset, t0))
-            runs[i % len(trees)].append(run)
+            runs[i % len(variants)].append(run)
     finally:
         peer.close()
         loop.stop()
-    return [_restart_row(node, tree, tree_runs) for tree, tree_runs in zip(trees, runs)]
+    return [_restart_row(node, tree, variant_runs, extra)
+            for (tree, extra), variant_runs in zip(variants, runs)]
+
+
+def env_label(extra):
+    """'with NAME=value' ('without NAME' for an empty value); a path by its file name."""
+    return ', '.join(f'with {k}={os.path.basename(v)}' if v else f'without {k}'
+                     for k, v in sorted(extra.items()))
 
 
 def tree_label(tree):
@@ -401,15 +425,16 @@ def tree_label(tree):
     return f'other tree {out.stdout.strip()}'.strip()
 
 
-def _restart_row(node, tree, runs):
-    label = '' if tree == REPO else f' ({tree_label(tree)})'
+def _restart_row(node, tree, runs, extra=None):
+    parts = ([] if tree == REPO else [tree_label(tree)]) + ([env_label(extra)] if extra else [])
+    label = f' ({"; ".join(parts)})' if parts else ''
     if not runs:
         return {'figure': f'{node}{label}: restart to closed loop', 'tree': tree_label(tree),
-                'error': 'never closed again'}
+                'env': env_label(extra or {}), 'error': 'never closed again'}
     closed = [r['closed_s'] for r in runs]
     loads = [r['load'] for r in runs]
     row = {'figure': f'{node}{label}: restart to closed loop', 'node': node,
-           'tree': tree_label(tree),
+           'tree': tree_label(tree), 'env': env_label(extra or {}),
            'unit': 's', 'value': float(np.median(closed)), 'closed_max_s': max(closed),
            'closed_s': closed, 'load': float(np.median(loads)), 'load_min': min(loads),
            'load_max': max(loads), 'loads': loads, 'restarts': len(runs), 'runs': runs}
@@ -448,6 +473,12 @@ def print_markdown():
         print(f'\n--compare ({data.get("compare")}), the same restarts alternated with the '
               'above:\n')
         print(markdown_table(other, DOC_COMPARE_COLUMNS))
+    if os.path.isfile(result_path('startup_env')):
+        data = read_result('startup_env')
+        rows = [dict(r, figure=f'{r["node"]} {r.get("env") or "as bringup starts it"}')
+                for r in data['restart'] if 'error' not in r]
+        print(f'\n--restart-env ({data.get("restart_env")}), every other restart:\n')
+        print(markdown_table(rows, DOC_COMPARE_COLUMNS))
 
 
 def _terminate(_signum, _frame):
@@ -471,6 +502,10 @@ def main(argv=None):
     parser.add_argument('--compare', default=None, metavar='DIR',
                         help='also DIR\'s nodes: imports measured for both, restarts '
                              'alternated between --tree and DIR in the same loop')
+    parser.add_argument('--restart-env', action='append', default=[], metavar='NAME=VALUE',
+                        help='every other restart (of each tree) with NAME=VALUE in the '
+                             'restarted node\'s environment (an empty VALUE: without NAME); '
+                             'repeatable')
     parser.add_argument('--no-restart', dest='restart', action='store_false',
                         help='only imports and construction')
     parser.add_argument('--no-guard', dest='guard', action='store_false',
@@ -481,10 +516,16 @@ def main(argv=None):
     if args.markdown:
         return print_markdown()
     signal.signal(signal.SIGTERM, _terminate)
+    # The observer is one more participant of the loop: the nodes' DDS profile for it too
+    # (read at this process's first participant).
+    from tyre_soil_ros.bringup import node_environment
+    os.environ.update(node_environment())
     tree = os.path.realpath(args.tree)
     own = tree == os.path.realpath(REPO)
     tree = REPO if own else tree
     trees = [tree] + ([os.path.realpath(args.compare)] if args.compare else [])
+    extra = dict(item.partition('=')[::2] for item in args.restart_env)
+    variants = [(each, env) for each in trees for env in ([{}, extra] if extra else [{}])]
     repeats = 1 if args.quick else args.repeats
     # Imports and construction in CPU: measured before any hog starts.
     rows = []
@@ -521,7 +562,7 @@ def main(argv=None):
                         f'{repeats}, load {os.getloadavg()[0]:.1f}'))
         if args.restart:
             restart_rows = [row for node in NODES for row in measure_restart(
-                node, 1 if args.quick else args.restarts, args.domain, trees)]
+                node, 1 if args.quick else args.restarts, args.domain, trees, variants)]
     finally:
         if hold is not None:
             hold.__exit__(None, None, None)
@@ -539,7 +580,8 @@ def main(argv=None):
         for row in restart_rows:
             if 'error' in row:
                 print(f'  {row["figure"]}: ERROR {row["error"]}')
-    path = write_result('startup' if own else 'startup_other_tree', rows,
+    name = 'startup' if own else 'startup_other_tree'
+    path = write_result(name + ('_env' if extra else ''), rows, restart_env=env_label(extra),
                         tree=tree_label(tree),
                         compare=tree_label(trees[1]) if args.compare else None,
                         load=load_info,

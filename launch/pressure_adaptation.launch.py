@@ -9,16 +9,18 @@ share/tyre_soil_ros/config and the command-line choices as overrides. A node tha
 started again after ``respawn_delay`` seconds (launch's respawn; unlike bringup, launch does
 not give up on a node that keeps dying). ``mode:=optimal`` starts the planner instead of the
 controller (as ``bringup --mode optimal``; actuation pressure): one node commands the CTIS.
+The nodes get bringup's Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, unless set).
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+from tyre_soil_ros.bringup import DDS_PROFILES_VARIABLE, dds_profiles_file
 from tyre_soil_ros.core.profiles import LOOP_SOIL
 
 
@@ -36,7 +38,11 @@ def generate_launch_description():
     mode = LaunchConfiguration('mode')
     pid = PythonExpression(["'", actuation, "' != 'none' and '", mode, "' == 'paper'"])
     optimal = PythonExpression(["'", actuation, "' != 'none' and '", mode, "' == 'optimal'"])
-    return LaunchDescription([
+    # The nodes' Fast DDS profile, as bringup's: the user's FASTRTPS_DEFAULT_PROFILES_FILE if
+    # set, else config/fastdds_profile.xml (doc/robustness.md, "Start-up and restart time").
+    profile = dds_profiles_file()
+    return LaunchDescription(([SetEnvironmentVariable(DDS_PROFILES_VARIABLE, profile)]
+                              if profile else []) + [
         DeclareLaunchArgument('soil', default_value=LOOP_SOIL,
                               description='soil profile name'),
         DeclareLaunchArgument('plant', default_value='pressure',

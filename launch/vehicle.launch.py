@@ -20,9 +20,10 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from tyre_soil_ros.bringup import DDS_PROFILES_VARIABLE, dds_profiles_file
 
 #: Seconds from a process's death to its restart (as bringup's --respawn-delay default).
 RESPAWN_DELAY_S = 1.0
@@ -64,7 +65,11 @@ def _processes(context):
 
 
 def generate_launch_description():
-    return LaunchDescription([
+    # The nodes' Fast DDS profile, as bringup's (the user's FASTRTPS_DEFAULT_PROFILES_FILE
+    # if set, else config/fastdds_profile.xml).
+    profile = dds_profiles_file()
+    return LaunchDescription(([SetEnvironmentVariable(DDS_PROFILES_VARIABLE, profile)]
+                              if profile else []) + [
         DeclareLaunchArgument('vehicle', default_value='feda_4x4',
                               description='vehicle file or shipped name'),
         DeclareLaunchArgument('route', default_value='demo_route',

@@ -90,6 +90,38 @@ def share_directory():
     return share_directories()[0]
 
 
+#: Fast DDS 2.x (ROS 2 Jazzy's) loads the XML profiles file this variable names.
+DDS_PROFILES_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def dds_profiles_file(env=None):
+    """The Fast DDS profiles file of the loop's nodes: the one :data:`DDS_PROFILES_VARIABLE`
+    names in ``env`` (default ``os.environ``) already, the user's own, else the shipped
+    config/fastdds_profile.xml of the first share directory that has it; None if neither.
+
+    The shipped profile shortens every participant's announcement period (3 s by default
+    in Fast DDS), so that a node started again is matched by the running ones within 0.5 s
+    instead of up to 3 s (doc/robustness.md, "Start-up and restart time")."""
+    env = os.environ if env is None else env
+    if env.get(DDS_PROFILES_VARIABLE):
+        return env[DDS_PROFILES_VARIABLE]
+    for directory in share_directories():
+        path = os.path.join(directory, 'config', 'fastdds_profile.xml')
+        if os.path.isfile(path):
+            return path
+    return None
+
+
+def node_environment(env=None):
+    """The environment of the loop's nodes: ``env`` (default ``os.environ``) with
+    :data:`DDS_PROFILES_VARIABLE` set to :func:`dds_profiles_file`."""
+    env = dict(os.environ if env is None else env)
+    path = dds_profiles_file(env)
+    if path:
+        env[DDS_PROFILES_VARIABLE] = path
+    return env
+
+
 def find_executable(name):
     """lib/tyre_soil_ros/<name> next to this executable, in this prefix, or bin/<name>."""
     here = os.path.dirname(os.path.abspath(sys.argv[0] or sys.executable))
@@ -132,11 +164,12 @@ RESEND_S = 0.2
 
 
 class Loop:
-    """The running loop: one process per node, stopped together."""
+    """The running loop: one process per node, stopped together, in the environment
+    :func:`node_environment` makes of ``env``."""
 
     def __init__(self, commands, env=None, log_dir=None):
         self.commands = commands
-        self.env = dict(os.environ if env is None else env)
+        self.env = node_environment(env)
         self.log_dir = log_dir
         self.processes = {}
         self._logs = []
