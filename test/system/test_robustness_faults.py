@@ -80,13 +80,41 @@ def set_params(peer, node, **values):
 
 def diag_summary(watch):
     """The last /diagnostics of each node, shortened: level, message, the non-zero counters
-    and the keys saying why (for a failure message)."""
+    and the keys saying why, how many statuses came and how long ago the last one (for a
+    failure message)."""
     out = {}
+    now = time.monotonic()
     for node, values in watch.diag.latest.items():
         keep = {k: v for k, v in values.items()
-                if k in ('_level', '_message', 'valid', 'safe_reason', 'last_rejection')
+                if k in ('_level', '_message', 'valid', 'safe_reason', 'last_rejection',
+                         'ticks', 'overruns')
                 or (('rejected' in k or 'dropped' in k) and v not in ('0', '0.0'))}
+        keep['_statuses'] = watch.diag.count.get(node, 0)
+        keep['_last_s_ago'] = round(now - watch.diag.when.get(node, now), 1)
         out[node] = keep
+    return out
+
+
+#: The sensor topics the estimator reads (a failure message lists who publishes and
+#: subscribes them, and whether samples reach the Peer).
+SENSOR_TOPICS = (itf.WHEEL_SENSOR, itf.DEFLECTION_SENSOR)
+
+
+def graph_summary(peer, seconds=3.0):
+    """For a failure message: the DDS graph of the sensor topics as the Peer sees it (node
+    names of publishers and subscribers) and how many samples of each reach a reader the
+    Peer makes now, in ``seconds``."""
+    out = {}
+    for spec in SENSOR_TOPICS:
+        name = '/' + spec[0]
+        got = []
+        sub = peer.node.create_subscription(spec[1], spec[0], got.append, deep(spec[2]))
+        peer.spin_for(seconds)
+        pubs = [i.node_name for i in peer.node.get_publishers_info_by_topic(name)]
+        subs = [i.node_name for i in peer.node.get_subscriptions_info_by_topic(name)]
+        peer.node.destroy_subscription(sub)
+        out[spec[0]] = {'publishers': pubs, 'subscribers': subs,
+                        f'samples_in_{seconds:g}s': len(got)}
     return out
 
 
@@ -94,7 +122,8 @@ def alive_or_fail(peer, loop, predicate, timeout, what, watch=None):
     ok = peer.spin_until(lambda: predicate() or bool(loop.failed()), timeout)
     assert not loop.failed(), f'{loop.failed()} exited; logs in {loop.log_dir}'
     assert ok, f'timed out waiting for {what}' + (
-        '' if watch is None else f'; last /diagnostics: {diag_summary(watch)}')
+        '' if watch is None else f'; last /diagnostics: {diag_summary(watch)}; '
+        f'graph: {graph_summary(peer)}')
 
 
 class Watch:

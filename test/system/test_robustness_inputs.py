@@ -65,6 +65,7 @@ class Diagnostics:
     def __init__(self, peer):
         self.latest = {}
         self.count = {}
+        self.when = {}           # wall time (monotonic) of each node's last status
         peer.node.create_subscription(itf.DIAGNOSTICS[1], itf.DIAGNOSTICS[0], self._on,
                                       itf.DIAGNOSTICS[2])
 
@@ -77,6 +78,7 @@ class Diagnostics:
             values['_message'] = status.message
             self.latest[node] = values
             self.count[node] = self.count.get(node, 0) + 1
+            self.when[node] = time.monotonic()
 
     def get(self, node, key, default=None):
         return self.latest.get(node, {}).get(key, default)
