@@ -101,10 +101,11 @@ SENSOR_TOPICS = (itf.WHEEL_SENSOR, itf.DEFLECTION_SENSOR)
 
 
 def graph_summary(peer, seconds=3.0):
-    """For a failure message: the DDS graph of the sensor topics as the Peer sees it (node
-    names of publishers and subscribers) and how many samples of each reach a reader the
+    """For a failure message: the nodes on the domain and the DDS graph of the sensor
+    topics as the Peer sees them (node names of publishers and subscribers; a name twice is
+    another test's node on this domain) and how many samples of each reach a reader the
     Peer makes now, in ``seconds``."""
-    out = {}
+    out = {'nodes': sorted(n for n, _ in peer.node.get_node_names_and_namespaces())}
     for spec in SENSOR_TOPICS:
         name = '/' + spec[0]
         got = []
