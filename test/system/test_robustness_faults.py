@@ -119,12 +119,37 @@ def graph_summary(peer, seconds=3.0):
     return out
 
 
+def domain_sockets(domain_id):
+    """For a failure message: the UDP sockets bound to the ports of ``domain_id`` (RTPS
+    port mapping, 7400 + 250 domain + offset: 10 + 2 i discovery, 11 + 2 i data of
+    participant i), as ``ss -uanp`` lists them: which process holds which participant's
+    ports, and with what queued."""
+    low = 7400 + 250 * domain_id
+    try:
+        lines = subprocess.run(['ss', '-uanpH'], capture_output=True, text=True,
+                               timeout=10).stdout.splitlines()
+    except (OSError, subprocess.SubprocessError) as exc:
+        return str(exc)
+    out = []
+    for line in lines:
+        fields = line.split()
+        if len(fields) < 4:
+            continue
+        port = fields[3].rsplit(':', 1)[-1]
+        if port.isdigit() and low <= int(port) < low + 250:
+            pid = line.split('pid=')[1].split(',')[0] if 'pid=' in line else '?'
+            out.append(f'{int(port) - low}:pid{pid}:q{fields[1]}')
+    return sorted(out, key=lambda x: int(x.split(':')[0]))
+
+
 def alive_or_fail(peer, loop, predicate, timeout, what, watch=None):
     ok = peer.spin_until(lambda: predicate() or bool(loop.failed()), timeout)
     assert not loop.failed(), f'{loop.failed()} exited; logs in {loop.log_dir}'
     assert ok, f'timed out waiting for {what}' + (
         '' if watch is None else f'; last /diagnostics: {diag_summary(watch)}; '
-        f'graph: {graph_summary(peer)}')
+        f'graph: {graph_summary(peer)}; node pids: '
+        f'{ {n: p.pid for n, p in loop.processes.items()} }; sockets (offset:pid:recv-q): '
+        f'{domain_sockets(int(loop.env["ROS_DOMAIN_ID"]))}')
 
 
 class Watch:
