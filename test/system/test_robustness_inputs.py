@@ -307,6 +307,7 @@ class EstimateSource:
                                       'load': itf.LOAD_SENSOR})
         self.values = (sinkage, deflection)
         self.enabled = True
+        self.loads = True        # False: the estimates only (bad loads are being sent)
         self.sent = []
         peer.node.create_timer(0.005, self._tick)
 
@@ -315,7 +316,8 @@ class EstimateSource:
             return
         now = now_ns(self.peer)
         stamp = conv.ns_to_stamp(now)
-        self.pubs['load'].publish(conv.make_force(stamp, 'wheel', 16_929.0))
+        if self.loads:
+            self.pubs['load'].publish(conv.make_force(stamp, 'wheel', 16_929.0))
         self.pubs['deflection'].publish(conv.make_scalar(stamp, 'wheel', self.values[1], 1e-4))
         self.pubs['sinkage'].publish(conv.make_scalar(stamp, 'wheel', self.values[0], 1e-4))
         self.sent.append(now)
@@ -365,11 +367,22 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
                                START_TIMEOUT_S), 'controller never left its safe state'
         before = diag.fresh(peer, 'controller')
         injected = {}
+        # The good estimates (200 Hz) pause meanwhile: the estimate topics keep the last 10
+        # (reliable, KEEP_LAST), and a controller starved of CPU for 50 ms took only the good
+        # estimates that had overwritten a bad one (seen under a CPU hog: 25 of 27 counted).
+        # Without estimates the controller holds after estimate_timeout_s; it still counts
+        # each bad one, and closes again below.
+        source.enabled = False
         for reason, msgs in controller_cases().items():
             for topic in ('sinkage', 'deflection'):
                 send_paced(peer, bad_pubs[topic], msgs, pause=0.02)
                 injected[reason] = injected.get(reason, 0) + len(msgs)
         # An old pair (inside the timeout, before the last answered stamp): not increasing.
+        # First the loop closes again on good estimates (the hold forgets the last stamp).
+        source.enabled = True
+        n_good = len(state)
+        assert peer.spin_until(lambda: len(state) > n_good and state[-1].position[
+            STATE['safe_state']] == 0.0, REACT_TIMEOUT_S), 'controller did not close again'
         source.enabled = False
         peer.spin_for(0.05)
         old = conv.ns_to_stamp(source.sent[-1] - 20_000_000)
@@ -380,13 +393,20 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         source.enabled = True
         # Loads: non-finite in each field, negative, above max_load_n.
         # sensors/load is best effort: every message twice (see the estimator test).
+        # The good loads (200 Hz) pause meanwhile: sensors/load keeps the last 5 samples
+        # (sensor QoS), and a controller starved of CPU for 25 ms took only the good ones
+        # that had overwritten the bad (seen under a CPU hog: 1 of 4 out-of-range counted).
+        source.loads = False
+        sends = {}      # what each best-effort reason sent: sent again below if lost
         loads = [('now', msg) for msg in wrenches_with_bad_fields(16_929.0) for _ in range(2)]
-        send_paced(peer, bad_pubs['load'], loads, pause=0.005)
-        injected['load_non_finite'] = len(loads)
+        sends['load_non_finite'] = (bad_pubs['load'], loads)
         z = conv.ns_to_stamp(0)
-        send_paced(peer, bad_pubs['load'], [('now', conv.make_force(z, 'wheel', -100.0))] * 2
-                   + [('now', conv.make_force(z, 'wheel', 2e7))] * 2, pause=0.005)
-        injected['load_out_of_range'] = 4
+        sends['load_out_of_range'] = (bad_pubs['load'], [
+            ('now', conv.make_force(z, 'wheel', -100.0))] * 2 + [
+            ('now', conv.make_force(z, 'wheel', 2e7))] * 2)
+        for reason in ('load_non_finite', 'load_out_of_range'):
+            send_paced(peer, *sends[reason], pause=0.005)
+            injected[reason] = len(sends[reason][1])
         # sensors/actuator_force (the actuator check), best effort, each sent twice: bad
         # fields, bad stamps, beyond max_load_n, and one stamped before a good one.
         applied = bad_pubs['actuator_force']
@@ -395,7 +415,8 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         for kind in ('zero', 'future', 'stale'):
             bad_applied[f'{kind}_stamp'] = [(kind, conv.make_force(z, 'wheel', 0.0))]
         for reason, msgs in bad_applied.items():
-            send_paced(peer, applied, [m for m in msgs for _ in range(2)], pause=0.005)
+            sends[f'actuator_force_{reason}'] = (applied, [m for m in msgs for _ in range(2)])
+            send_paced(peer, *sends[f'actuator_force_{reason}'], pause=0.005)
             injected[f'actuator_force_{reason}'] = 2 * len(msgs)
         good_ns = []
 
@@ -410,6 +431,21 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         injected['actuator_force_out_of_order'] = 2
         peer.spin_for(0.3)
         after = diag.fresh(peer, 'controller')
+        # Best effort, a reader's queue of 5 on a starved controller: what it lost is sent
+        # again until half of the first sending is counted (each message was sent twice),
+        # for at most REACT_TIMEOUT_S; every sending counts in what was injected.
+        deadline = time.monotonic() + REACT_TIMEOUT_S
+
+        def short():
+            return [r for r, (_, msgs) in sends.items() if float(after.get(f'rejected_{r}', 0))
+                    - float(before.get(f'rejected_{r}', 0)) < len(msgs) // 2]
+        while short() and time.monotonic() < deadline:
+            for reason in short():
+                send_paced(peer, *sends[reason], pause=0.005)
+                injected[reason] += len(sends[reason][1])
+            peer.spin_for(0.3)
+            after = diag.fresh(peer, 'controller')
+        source.loads = True
         # Burst: estimate pairs at 10x the nominal 200 Hz for 0.5 s, stamped when sent.
         source.enabled = False
 
@@ -436,7 +472,7 @@ def test_controller_rejects_every_kind_of_bad_estimate_and_load(domain_id, tmp_p
         key = f'rejected_{reason}'
         counted = float(after.get(key, 0)) - float(before.get(key, 0))
         if reason.startswith(('load_', 'actuator_force_')):   # best effort, each sent twice
-            low = 1 if reason == 'actuator_force_out_of_order' else n // 2
+            low = 1 if reason == 'actuator_force_out_of_order' else len(sends[reason][1]) // 2
             assert low <= counted <= n, f'{key}: {counted} counted, {n} injected'
             continue
         total += counted
