@@ -265,10 +265,15 @@ def main(argv=None):
         for row in SECTIONS[name](data):
             rows.append({'section': name, **row})
     info = machine_info()
-    title = (f'tyre_soil_ros benchmarks - {info["cpus"]} CPUs, {info["cpu_model"]}, load '
-             f'average {", ".join(f"{v:.1f}" for v in info["load_average_1_5_15"] or [])}; '
-             f'Python {info["python"]}, numpy {info["numpy"]}, scipy {info["scipy"]}, '
-             f'rclpy {info["rclpy"]}; {info["time_utc"]}')
+    if args.no_run:
+        title = ('tyre_soil_ros benchmarks - the stored results (bench/results/<name>.json, '
+                 'each with the machine, load and time of its own run); printed '
+                 f'{info["time_utc"]}')
+    else:
+        title = (f'tyre_soil_ros benchmarks - {info["cpus"]} CPUs, {info["cpu_model"]}, load '
+                 f'average {", ".join(f"{v:.1f}" for v in info["load_average_1_5_15"] or [])}; '
+                 f'Python {info["python"]}, numpy {info["numpy"]}, scipy {info["scipy"]}, '
+                 f'rclpy {info["rclpy"]}; {info["time_utc"]}')
     print()
     print(table(rows, COLUMNS, title=title))
     for note in notes:
