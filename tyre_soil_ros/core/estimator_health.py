@@ -8,8 +8,10 @@ figures of the benchmark. None of these touch the filter: the filter acts on the
 """
 
 import math
+from functools import lru_cache
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf
 from scipy.stats import chi2
 
 from .estimator_model import NX, POSITION_LIMIT_M, SENSORS, VELOCITY_LIMIT_MPS
@@ -142,20 +144,9 @@ def state_problem(x, p):
     # LAPACK's Cholesky (dpotrf, lower, as numpy.linalg.cholesky) called directly: its info
     # is > 0 when p is not positive definite; the factor is not needed (numpy's wrapper
     # costs 6 times the factorisation of an 8 x 8 matrix).
-    if _potrf()(p, lower=1)[1] != 0:
+    if dpotrf(p, lower=1)[1] != 0:
         return 'covariance_not_pd'
     return None
-
-
-_LAPACK = []
-
-
-def _potrf():
-    """scipy's LAPACK dpotrf, looked up once (scipy.linalg is loaded with filterpy)."""
-    if not _LAPACK:
-        from scipy.linalg import lapack
-        _LAPACK.append(lapack.dpotrf)
-    return _LAPACK[0]
 
 
 def clamp_parameters(x, config):
@@ -179,19 +170,15 @@ def clamp_parameters(x, config):
     return clamped
 
 
-_LIMITS = {}
-
-
 def _log_limits(config):
-    """(ln K_min, ln K_max, ln mass_scale_limit) of a config, computed once per config
-    (an EstimatorConfig is frozen; a few are alive at a time)."""
-    key = (config.stiffness_min_n_per_m, config.stiffness_max_n_per_m, config.mass_scale_limit)
-    limits = _LIMITS.get(key)
-    if limits is None:
-        if len(_LIMITS) >= 64:
-            _LIMITS.clear()
-        limits = _LIMITS[key] = (math.log(key[0]), math.log(key[1]), math.log(key[2]))
-    return limits
+    """(ln K_min, ln K_max, ln mass_scale_limit) of a config, computed once per limits."""
+    return _logs(config.stiffness_min_n_per_m, config.stiffness_max_n_per_m,
+                 config.mass_scale_limit)
+
+
+@lru_cache(maxsize=64)
+def _logs(*values):
+    return tuple(math.log(v) for v in values)
 
 
 def chi2_bounds(dof, probability=0.95):
