@@ -1,18 +1,22 @@
 """Does a subscriber killed and started again hear its running publisher? (doc/robustness.md)
 
-    python bench/bench_restart_hearing.py [--restarts N] [--wait S] [--modes plain hearing]
+    python bench/bench_restart_hearing.py [--restarts N] [--wait S] [--modes plain exit]
 
 One publisher process (``JointState`` on ``probe`` at ``--rate`` Hz, best effort, the
 sensor QoS of the package's streams) runs throughout; a subscriber process is started,
-given ``--wait`` seconds to receive a first message, then killed with SIGKILL after a random
-0-0.5 s, and started again after a random 0-0.3 s, ``--restarts`` times. Mode ``plain``: a
-bare ``create_subscription``; mode ``hearing``: the subscription made through the package's
-:class:`tyre_soil_ros.hearing.Hearing` with ``resubscribe_after_s`` = ``--after``. The modes run
-at the same time, each on its own ROS_DOMAIN_ID (BENCH_DOMAIN_BASE, default 80, + 40 + k), so
-they share the machine's load. Each restart is one of: heard (a message within ``--wait``),
-heard after a new subscription (hearing only), matched and deaf (its publisher matched, no
-message), unmatched (neither). Prints a table and writes bench/results/restart_hearing.json.
-The nodes use the environment's DDS settings (set FASTRTPS_DEFAULT_PROFILES_FILE to
+given ``--wait`` seconds from its start to receive a first message, then killed with SIGKILL
+after a random 0-0.5 s, and started again after a random 0-0.3 s, ``--restarts`` times. It
+prints when its reader is matched (MATCHED), when its ROS graph lists the publisher
+(IN_GRAPH) and its first message (DATA). Mode ``plain``: nothing more. Mode ``exit``: the
+package's deafness exit watches it (``node_main.watch_deafness``, ``deaf_exit_s`` =
+``--after``) and a subscriber that exits deaf is started again at once, as a supervisor
+would. The modes run at the same time, each on its own ROS_DOMAIN_ID (BENCH_DOMAIN_BASE,
+default 80, + 40 + k), so they share the machine's load. Each restart is one of: heard (a
+message within ``--wait``), heard after deaf exits, matched and deaf (matched, no message;
+"of them listed": those whose graph did list the publisher, which the exit cannot see), or
+unmatched. "graph lag max": the longest time from matched to listed among heard restarts
+(the margin of ``deaf_exit_s``). Prints a table and writes bench/results/restart_hearing.json.
+The processes use the environment's DDS settings (FASTRTPS_DEFAULT_PROFILES_FILE =
 config/fastdds_profile.xml for the loop's; FASTDDS_BUILTIN_TRANSPORTS=UDPv4 for UDP only).
 A loaded machine makes deaf restarts likelier: run a CPU hog beside it to see them.
 """
@@ -33,6 +37,8 @@ from common import REPO, table, write_result  # noqa: E402
 
 DOMAIN_BASE = int(os.environ.get('BENCH_DOMAIN_BASE', '80')) + 40
 TOPIC = 'probe'
+#: Events whose last occurrence is kept (the rest: their first).
+LAST_EVENTS = ()
 
 
 def say(word):
@@ -57,43 +63,42 @@ def role_pub(rate_hz):
 
 
 def role_sub(after_s):
+    """A subscriber; with ``after_s`` > 0 the package's deafness exit watches it
+    (node_main.watch_deafness) and it exits with EXIT_DEAF when deaf."""
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
-    from tyre_soil_ros.hearing import Hearing
-    from tyre_soil_ros.interfaces import Topic
+    from tyre_soil_ros import node_main
     rclpy.init()
     node = rclpy.create_node(f'probe_sub_{os.getpid()}')
-    state = {'data': False, 'matched': False}
+    state = {'data': False, 'matched': False, 'graph': False}
 
     def on_message(_msg):
         if not state['data']:
             state['data'] = True
             say('DATA')
 
-    topic = Topic(TOPIC, JointState, qos_profile_sensor_data)
-    if after_s > 0:
-        class Told(Hearing):
-            def check(self, now_s=None):
-                due = super().check(now_s)
-                if due:
-                    say('RESUBSCRIBED')
-                return due
-        hearing = Told(node, after_s)
-        subs = [hearing.subscribe(topic, on_message)]
-        counts = lambda: hearing._subs[TOPIC][0].get_publisher_count()  # noqa: E731
-    else:
-        subs = [node.create_subscription(JointState, TOPIC, on_message,
-                                         qos_profile_sensor_data)]
-        counts = subs[0].get_publisher_count
+    sub = node.create_subscription(JointState, TOPIC, on_message, qos_profile_sensor_data)
     say('START')
 
     def watch():
-        if not state['matched'] and counts() > 0:
-            state['matched'] = True
-            say('MATCHED')
+        for key, now, word in (('matched', sub.get_publisher_count() > 0, 'MATCHED'),
+                               ('graph', node.count_publishers(TOPIC) > 0, 'IN_GRAPH')):
+            if now != state[key]:
+                state[key] = now
+                say(word if now else 'NOT_' + word)
     node.create_timer(0.01, watch)
-    rclpy.spin(node)
+    stop = []
+    if after_s > 0:
+        node.declare_parameter(node_main.DEAF_PARAM, after_s)
+        node_main.watch_deafness(node, stop)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while not stop:
+        executor.spin_once(timeout_sec=0.1)
+    say('EXIT')
+    return node_main.EXIT_DEAF
 
 
 def read_events(proc, deadline, until):
@@ -109,10 +114,27 @@ def read_events(proc, deadline, until):
         words = line.split()
         if len(words) == 2 and words[0].isupper():
             try:
-                seen.setdefault(words[0], float(words[1]))
+                if words[0] in LAST_EVENTS:
+                    seen[words[0]] = float(words[1])
+                else:
+                    seen.setdefault(words[0], float(words[1]))
             except ValueError:
                 pass                     # a middleware log line on stdout
     return seen
+
+
+def start_sub(me, env, after):
+    return subprocess.Popen([sys.executable, me, '--role', 'sub', '--after', str(after)],
+                            env=env, stdout=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def stop_sub(sub):
+    try:
+        os.killpg(sub.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    sub.wait()
+    sub.stdout.close()
 
 
 def restarts(mode, domain_id, args, rows):
@@ -124,28 +146,50 @@ def restarts(mode, domain_id, args, rows):
     rng = random.Random(domain_id)
     pub = subprocess.Popen([sys.executable, me, '--role', 'pub', '--rate', str(args.rate)],
                            env=env, stdout=subprocess.PIPE, text=True)
-    counts = dict(heard=0, resubscribed=0, deaf=0, unmatched=0)
-    times = []
+    counts = dict(heard=0, heard_after_exit=0, deaf=0, unmatched=0, exits=0,
+                  deaf_listed=0)
+    times, graph_lags = [], []
+    after = args.after if mode == 'exit' else 0.0
     try:
         read_events(pub, time.time() + 60.0, 'PUB')
         threading.Thread(target=lambda: [None for _ in pub.stdout], daemon=True).start()
-        after = args.after if mode == 'hearing' else 0.0
-        for _ in range(args.restarts):
-            sub = subprocess.Popen([sys.executable, me, '--role', 'sub', '--after', str(after)],
-                                   env=env, stdout=subprocess.PIPE, text=True,
-                                   start_new_session=True)
+        for i in range(args.restarts):
             t0 = time.time()
-            seen = read_events(sub, t0 + 60.0, 'START')
-            seen.update(read_events(sub, time.time() + args.wait, 'DATA'))
+            exits = 0
+            while True:
+                sub = start_sub(me, env, after)
+                seen = read_events(sub, time.time() + 60.0, 'START')
+                seen.update(read_events(sub, t0 + args.wait, 'DATA'))
+                if 'DATA' in seen and 'IN_GRAPH' not in seen:
+                    seen.update(read_events(sub, time.time() + 2.0, 'IN_GRAPH'))
+                if 'EXIT' in seen and 'DATA' not in seen and time.time() < t0 + args.wait:
+                    exits += 1               # deaf: started again at once, as a supervisor
+                    stop_sub(sub)
+                    continue
+                break
+            counts['exits'] += exits
             if 'DATA' in seen:
                 times.append(seen['DATA'] - t0)
-                counts['resubscribed' if 'RESUBSCRIBED' in seen else 'heard'] += 1
+                counts['heard_after_exit' if exits else 'heard'] += 1
+                if 'MATCHED' in seen and 'IN_GRAPH' in seen:
+                    graph_lags.append(seen['IN_GRAPH'] - seen['MATCHED'])
             else:
-                counts['deaf' if 'MATCHED' in seen else 'unmatched'] += 1
+                kind = 'deaf' if 'MATCHED' in seen else 'unmatched'
+                counts[kind] += 1
+                counts['deaf_listed'] += kind == 'deaf' and 'IN_GRAPH' in seen
+                order = sorted(seen.items(), key=lambda item: item[1])
+                events = ', '.join(f'{k} {v - t0:.2f} s' for k, v in order)
+                print(f'{mode} restart {i}: {kind} after {exits} exits ({events})',
+                      file=sys.stderr, flush=True)
+                if args.backtrace:
+                    trace = subprocess.run(['gdb', '-p', str(sub.pid), '-batch', '-ex',
+                                            'thread apply all bt'], capture_output=True,
+                                           text=True, timeout=120)
+                    path = os.path.join(args.backtrace, f'{mode}_{domain_id}_{i}.txt')
+                    with open(path, 'w', encoding='utf-8') as stream:
+                        stream.write(trace.stdout + trace.stderr)
             time.sleep(rng.uniform(0.0, 0.5))
-            os.killpg(sub.pid, signal.SIGKILL)
-            sub.wait()
-            sub.stdout.close()
+            stop_sub(sub)
             time.sleep(rng.uniform(0.0, 0.3))
     finally:
         pub.kill()
@@ -157,13 +201,16 @@ def restarts(mode, domain_id, args, rows):
     rows.append(dict(mode=mode, domain_id=domain_id, restarts=args.restarts, **counts,
                      first_message_p50_s=q(0.5), first_message_p95_s=q(0.95),
                      first_message_max_s=times[-1] if times else float('nan'),
+                     graph_lag_max_s=max(graph_lags) if graph_lags else float('nan'),
                      after_s=after, wait_s=args.wait))
 
 
 COLUMNS = [('mode', 'mode'), ('restarts', 'restarts'), ('heard', 'heard'),
-           ('resubscribed', 'heard after resubscribing'), ('deaf', 'matched, deaf'),
+           ('heard_after_exit', 'heard after deaf exits'), ('exits', 'deaf exits'),
+           ('deaf', 'matched, deaf'), ('deaf_listed', 'of them listed'),
            ('unmatched', 'unmatched'), ('first_message_p50_s', 'first msg p50 s'),
-           ('first_message_p95_s', 'p95 s'), ('first_message_max_s', 'max s')]
+           ('first_message_p95_s', 'p95 s'), ('first_message_max_s', 'max s'),
+           ('graph_lag_max_s', 'graph lag max s')]
 
 
 def main(argv=None):
@@ -172,11 +219,13 @@ def main(argv=None):
     parser.add_argument('--restarts', type=int, default=100)
     parser.add_argument('--wait', type=float, default=20.0,
                         help='seconds a started subscriber has for its first message')
-    parser.add_argument('--after', type=float, default=5.0,
-                        help='resubscribe_after_s of the hearing mode')
+    parser.add_argument('--after', type=float, default=10.0,
+                        help='deaf_exit_s of the exit mode')
     parser.add_argument('--rate', type=float, default=200.0, help='publication rate (Hz)')
-    parser.add_argument('--modes', nargs='+', default=['plain', 'hearing'],
-                        choices=('plain', 'hearing'))
+    parser.add_argument('--modes', nargs='+', default=['plain', 'exit'],
+                        choices=('plain', 'exit'))
+    parser.add_argument('--backtrace', metavar='DIR', help='write gdb backtraces of the '
+                        "threads of every subscriber that heard nothing to DIR")
     args = parser.parse_args(argv)
     if args.role == 'pub':
         return role_pub(args.rate)

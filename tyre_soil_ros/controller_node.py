@@ -28,7 +28,6 @@ from rclpy.node import Node
 from . import conversions as conv
 from . import interfaces as itf
 from . import node_main
-from .hearing import Hearing
 from .loop.controller import ControllerLoop, validate
 from .ros_params import ParameterSet
 from .schemas.controller import SCHEMA
@@ -48,7 +47,6 @@ class ControllerNode(Node):
         self._pub_state = itf.publisher(self, itf.CONTROLLER_STATE)
         self._pub_diag = itf.publisher(self, itf.DIAGNOSTICS)
         self._packers = {}              # frame -> the commands' CdrPackers
-        self.hearing = Hearing(self, v['resubscribe_after_s'])
         # Estimates, load and actuator force arrive at the measurement rate: serialized
         # (raw), read from their bytes (conversions.cdr_*), a message that is not in the
         # common well-formed shape deserialized in full so its rejection keeps its reason.
@@ -186,7 +184,7 @@ class ControllerNode(Node):
                                   self.params.last_rejection)
         return conv.make_status(f'{self.get_name()}: controller',
                                 self.get_fully_qualified_name(), status.level,
-                                status.message, {**status.values, **self.hearing.values()})
+                                status.message, status.values)
 
     def publish_diagnostics(self):
         """Publish /diagnostics (~1 Hz wall timer)."""

@@ -25,7 +25,6 @@ from std_srvs.srv import Trigger
 from . import conversions as conv
 from . import interfaces as itf
 from . import node_main
-from .hearing import Hearing
 from .core.profiles import load_library
 from .loop.estimator import check_values, EstimatorFrontEnd
 from .ros_params import ParameterSet
@@ -69,7 +68,6 @@ class EstimatorNode(Node):
         self._outputs = [(self._pub[name], self._cdr[name].pack) for name in (
             'sinkage', 'deflection', 'stiffness', 'state', 'innovation')]
         front = self.front
-        self.hearing = Hearing(self, v['resubscribe_after_s'])
         # The measurement-rate streams arrive serialized (raw): read from their bytes
         # (conversions.cdr_*), half the cost of a built message (doc/benchmarks.md).
         for sensor, topic in (('wheel', itf.WHEEL_SENSOR),
@@ -98,7 +96,7 @@ class EstimatorNode(Node):
     def _subscribe_command(self, wanted):
         if wanted and self._command_sub is None:
             self._command_sub = itf.subscription(self, itf.FORCE_COMMAND, lambda m: self._offer(
-                partial(self.front.on_force, 'force'), conv.read_force, m), watch=False)
+                partial(self.front.on_force, 'force'), conv.read_force, m))
         elif not wanted and self._command_sub is not None:
             self.destroy_subscription(self._command_sub)
             self._command_sub = None
@@ -198,8 +196,7 @@ class EstimatorNode(Node):
     def diagnostic_status(self):
         """The estimator's DiagnosticStatus (values from the front end)."""
         status = self.front.status({'parameter_rejections': self.params.rejections,
-                                    'last_parameter_rejection': self.params.last_rejection,
-                                    **self.hearing.values()})
+                                    'last_parameter_rejection': self.params.last_rejection})
         return conv.make_status(f'{self.get_name()}: estimator', self.get_fully_qualified_name(),
                                 status.level, status.message, status.values)
 

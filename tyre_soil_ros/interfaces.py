@@ -34,15 +34,9 @@ def publisher(node, topic):
     return node.create_publisher(topic.type, topic.name, topic.qos)
 
 
-def subscription(node, topic, callback, raw=False, watch=True):
+def subscription(node, topic, callback, raw=False):
     """``node.create_subscription`` for a :class:`Topic` (``raw``: the callback gets the
-    serialized bytes, conversions.cdr_*). On a node with a ``hearing``
-    (:class:`tyre_soil_ros.hearing.Hearing`) the subscription is watched, unless ``watch``
-    is False: subscribed to again, as a new Subscription, when matched and silent; a node
-    that keeps the returned object to destroy it later passes False."""
-    hearing = getattr(node, 'hearing', None) if watch else None
-    if hearing is not None:
-        return hearing.subscribe(topic, callback, raw)
+    serialized bytes, conversions.cdr_*)."""
     return node.create_subscription(topic.type, topic.name, callback, topic.qos, raw=raw)
 
 

@@ -26,6 +26,7 @@ import signal
 import time
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
@@ -33,6 +34,13 @@ from rclpy.task import Future
 # Only rclpy before the node's own module: Start makes the DDS participant right after it
 # (the executor parameter's choices are schemas.common.EXECUTORS).
 from .loop.actions import Event
+from .loop.deafness import DeafWatch, EXIT_DEAF
+
+#: The parameter of a node that exits when deaf (schemas.common.DEAF_EXIT_PARAM), the period
+#: of its check (s, steady clock) and the mark it leaves in ``stop``.
+DEAF_PARAM = 'deaf_exit_s'
+DEAF_CHECK_PERIOD_S = 1.0
+DEAF = 'deaf'
 
 
 class NodeClock:
@@ -97,6 +105,38 @@ def spin(node, kind, stop=()):
                 spin_a_while()
     finally:
         executor.shutdown()
+
+
+def watch_deafness(node, stop):
+    """On a node that declares ``deaf_exit_s``: a steady timer that checks its subscriptions
+    (:class:`~tyre_soil_ros.loop.deafness.DeafWatch`: matched publishers the ROS graph does
+    not list) and, when the node is deaf, logs why and appends :data:`DEAF` to ``stop``; the
+    spin then ends and :func:`run` returns :data:`EXIT_DEAF`. Returns the timer (or None)."""
+    if not node.has_parameter(DEAF_PARAM):
+        return None
+    watch = DeafWatch(node.get_parameter(DEAF_PARAM).value)
+
+    def on_parameters(parameters):
+        for p in parameters:
+            if p.name == DEAF_PARAM:
+                watch.after_s = float(p.value)
+
+    def check():
+        topics = {}
+        for sub in node.subscriptions:
+            name = sub.topic_name
+            matched = topics.get(name, (0, 0))[0]
+            topics[name] = (max(matched, sub.get_publisher_count()),
+                            node.count_publishers(name))
+        why = watch.check(time.monotonic(), topics)
+        if why and DEAF not in stop:
+            node.get_logger().error(f'{why}; exiting with {EXIT_DEAF} for the supervisor to '
+                                    'start it again')
+            stop.append(DEAF)
+
+    node.add_post_set_parameters_callback(on_parameters)
+    return node.create_timer(DEAF_CHECK_PERIOD_S, check,
+                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def process_age_s():
@@ -167,7 +207,8 @@ def run(node_class, name, args=None, fatal=(ValueError,), stop=None, start=None)
     """Entry point of ``ros2 run tyre_soil_ros <name>``; returns the exit status.
 
     A configuration error (``fatal``, raised while the node is built) is logged as FATAL
-    with its message and gives exit status 1. SIGINT and SIGTERM give 0 however many arrive
+    with its message and gives exit status 1; a node that hears none of its peers
+    (:func:`watch_deafness`) exits with 75. SIGINT and SIGTERM give 0 however many arrive
     and whenever: ``stop`` is the list the entry point's handlers have been filling since
     the process started (:mod:`tyre_soil_ros.entry`); a signal noted before the node is
     built ends the run before it spins, and once the run is over both signals are ignored,
@@ -207,7 +248,10 @@ def _run(node_class, name, args, fatal, stop, start):
         node.get_logger().info(startup_line(marks))
         kind = (node.get_parameter('executor').value if node.has_parameter('executor')
                 else 'events')
+        watch_deafness(node, stop)
         spin(node, kind, stop)
+        if DEAF in stop:
+            code = EXIT_DEAF
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - decided below

@@ -20,7 +20,6 @@ from rclpy.parameter import Parameter
 from . import conversions as conv
 from . import interfaces as itf
 from . import node_main
-from .hearing import Hearing
 from .loop.simulator import SimulatorLoop
 from .ros_params import ParameterSet
 from .schemas.simulator import SCHEMA
@@ -89,7 +88,6 @@ class SimulatorNode(Node):
         self._write['truth'] = self._write_truth
         self._now_ns = node_main.NodeClock(self).now_ns
 
-        self.hearing = Hearing(self, v['resubscribe_after_s'])
         for kind, (topic, _) in COMMANDS.items():
             itf.subscription(self, topic, lambda msg, kind=kind: self._on_command(kind, msg))
 
@@ -180,7 +178,6 @@ class SimulatorNode(Node):
         publishers = {kind: self.count_publishers(topic.name)
                       for kind, (topic, _) in COMMANDS.items()}
         level, message, values = self.loop.status(time.monotonic(), publishers)
-        values.update(self.hearing.values())
         values['parameter_rejections'] = self.params.rejections
         values['last_parameter_rejection'] = self.params.last_rejection
         return conv.make_status(f'{self.get_name()}: simulator',

@@ -15,16 +15,15 @@ EXECUTOR_PARAM = Param('executor', 'events', 'Executor that spins the node: even
                        '(SingleThreadedExecutor, spin_once)',
                        choices=EXECUTORS, read_only=True)
 
-#: The parameter of the loop's nodes that watches their input streams (hearing.Hearing,
-#: loop.hearing: a DDS reader can be matched and receive nothing after a restart). 5 s: on
-#: a loaded machine the first message after a restart came up to 4 s after its publisher
-#: was matched (bench/bench_restart_hearing.py), so a shorter wait would subscribe again
-#: to streams that were about to arrive.
-RESUBSCRIBE_PARAM = Param('resubscribe_after_s', 5.0,
-                          'Silence of an input stream with a matched publisher after which '
-                          'the node subscribes to it again (a DDS reader can be matched and '
-                          'receive nothing after a restart; then 2x, 4x... up to 60 s); 0: '
-                          'never', 's', 0.0, 3600.0)
+#: The loop's nodes exit when they receive nothing from their peers (node_main,
+#: loop.deafness: a DDS defect after restarts). 10 s: a fed process lists a matched
+#: publisher in its ROS graph within a second (bench/bench_restart_hearing.py); the state,
+#: once in, lasts, so waiting longer only delays the cure (the next start).
+DEAF_EXIT_PARAM = Param('deaf_exit_s', 10.0,
+                        'Seconds a subscribed topic may stay matched with publishers the ROS '
+                        'graph does not list (the process receives no data from its peers, a '
+                        'DDS defect after restarts) before the node exits with 75 for its '
+                        'supervisor to start it again; 0: never', 's', 0.0, 3600.0)
 
 
 #: The soil model's damping and compliance split (the simulator's plant and the estimator's

@@ -9,7 +9,7 @@ from ..core.params import TYRES
 from ..core.profiles import NODE_SOIL
 from ..core.soil_fit import SoilFitConfig
 from ..core.soil import IdentificationOptions, SUBSOIL_DAMPINGS
-from .common import EXECUTOR_PARAM, RESUBSCRIBE_PARAM, SOIL_DAMPING_PARAM, SUBSOIL_FRACTION_PARAM
+from .common import EXECUTOR_PARAM, DEAF_EXIT_PARAM, SOIL_DAMPING_PARAM, SUBSOIL_FRACTION_PARAM
 from .param import Param
 
 #: Where the actuator force that drives the prediction comes from (parameter force_input).
@@ -21,7 +21,7 @@ _CONFIG = {f.name: f.default for f in fields(EstimatorConfig)}
 
 SCHEMA = [
     EXECUTOR_PARAM,
-    RESUBSCRIBE_PARAM,
+    DEAF_EXIT_PARAM,
     # -- priors and structure -------------------------------------------------------------
     Param('nominal_profile', NODE_SOIL, 'Soil profile whose identification gives '
           'the priors Ms, Mss (ratio), Cs, the compliance split and the initial stiffness; '
