@@ -38,7 +38,7 @@ from common import REPO, table, write_result  # noqa: E402
 DOMAIN_BASE = int(os.environ.get('BENCH_DOMAIN_BASE', '80')) + 40
 TOPIC = 'probe'
 #: Events whose last occurrence is kept (the rest: their first).
-LAST_EVENTS = ()
+LAST_EVENTS = ('ALIVE',)
 
 
 def say(word):
@@ -82,7 +82,12 @@ def role_sub(after_s):
     sub = node.create_subscription(JointState, TOPIC, on_message, qos_profile_sensor_data)
     say('START')
 
+    alive = [0.0]
+
     def watch():
+        if time.time() - alive[0] >= 1.0:
+            alive[0] = time.time()
+            say('ALIVE')
         for key, now, word in (('matched', sub.get_publisher_count() > 0, 'MATCHED'),
                                ('graph', node.count_publishers(TOPIC) > 0, 'IN_GRAPH')):
             if now != state[key]:

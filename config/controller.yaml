@@ -8,7 +8,7 @@
 controller:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
-    resubscribe_after_s: 5.0                # s
+    deaf_exit_s: 10.0                       # s
     kp: 1409.0                              # N/m
     ki: 3760100.0                           # N/(m s)
     kd: 20.01                               # N s/m

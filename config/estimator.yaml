@@ -8,7 +8,7 @@
 estimator:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
-    resubscribe_after_s: 5.0                # s
+    deaf_exit_s: 10.0                       # s
     nominal_profile: 'paper_loose_sand'
     soil_profile_file: ''                   # read-only
     tyre: 'feda'                            # feda | hmmwv; read-only

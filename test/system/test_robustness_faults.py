@@ -25,6 +25,7 @@ from ros_helpers import deep, Peer, REACT_TIMEOUT_S, ros_env, START_TIMEOUT_S, S
 from test_robustness_inputs import all_finite, Diagnostics, stamp_ns, STATE
 from tyre_soil_ros import interfaces as itf
 from tyre_soil_ros.bringup import Loop, loop_commands
+from tyre_soil_ros.loop.deafness import EXIT_DEAF
 
 # Each test starts a loop, may restart a node and waits for /diagnostics a few times: two
 # START_TIMEOUT_S and a few REACT_TIMEOUT_S at most (ros_helpers: from measured start-up).
@@ -60,9 +61,9 @@ def kill9(loop, name):
     proc.wait(5.0)
 
 
-def restart(loop, name, command=None):
+def restart(loop, name, command=None, log_name=None):
     """Start ``name`` again (its first command, or ``command``)."""
-    out = open(os.path.join(loop.log_dir, f'{name}.restarted.log'), 'wb')
+    out = open(os.path.join(loop.log_dir, log_name or f'{name}.restarted.log'), 'wb')
     loop._logs.append(out)
     loop.processes[name] = subprocess.Popen(command or loop.commands[name], env=loop.env,
                                             stdout=out, stderr=subprocess.STDOUT,
@@ -143,7 +144,19 @@ def domain_sockets(domain_id):
 
 
 def alive_or_fail(peer, loop, predicate, timeout, what, watch=None):
-    ok = peer.spin_until(lambda: predicate() or bool(loop.failed()), timeout)
+    """Spin until ``predicate()``; fail if a node exits. A node that exits deaf
+    (EXIT_DEAF: it received nothing from its peers, loop/deafness.py) is started again, up
+    to three times, as bringup's supervisor would."""
+    deaf = []
+
+    def supervised():
+        for name, proc in list(loop.processes.items()):
+            if proc.poll() == EXIT_DEAF and len(deaf) < 3:
+                deaf.append(name)
+                print(f'{name} exited deaf ({EXIT_DEAF}): started again, as bringup would')
+                restart(loop, name, log_name=f'{name}.after_deaf_{len(deaf)}.log')
+        return predicate() or bool(loop.failed())
+    ok = peer.spin_until(supervised, timeout)
     assert not loop.failed(), f'{loop.failed()} exited; logs in {loop.log_dir}'
     assert ok, f'timed out waiting for {what}' + (
         '' if watch is None else f'; last /diagnostics: {diag_summary(watch)}; '
