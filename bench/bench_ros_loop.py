@@ -59,6 +59,9 @@ NS = 1_000_000_000
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 DOMAIN_BASE = int(os.environ.get('BENCH_DOMAIN_BASE', '80'))
 LOG_DIR = os.path.join(REPO, 'build', 'bench_logs')
+#: Source tree the node processes import (PYTHONPATH): this one, or another checkout's for
+#: a before/after (bench/bench_latency_ab.py).
+NODE_TREE = [REPO]
 
 #: The 1 kHz loop: simulator timer and measurement streams at 1 ms.
 KHZ = {'update_period_s': 0.001, 'wheel_rate_hz': 1000.0, 'deflection_rate_hz': 1000.0,
@@ -90,7 +93,7 @@ def node_env(domain_id):
     else:
         env['OPENBLAS_NUM_THREADS'] = _OPENBLAS
     path = env.get('PYTHONPATH', '')
-    env['PYTHONPATH'] = REPO + (os.pathsep + path if path else '')
+    env['PYTHONPATH'] = NODE_TREE[0] + (os.pathsep + path if path else '')
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1')
     env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
@@ -172,6 +175,7 @@ class LoopPeer(BenchPeer):
         super().__init__('bench_loop_peer', domain_id, events=True)
         self.wheel, self.command, self.diag, self.estimate = [], [], [], []
         self.est_diag = []
+        self.hops = HopRecorder(self.node)
         for topic, callback in ((itf.WHEEL_SENSOR, self._on_wheel),
                                 (itf.PRESSURE_COMMAND, self._on_command),
                                 (itf.ESTIMATE_SINKAGE, self._on_estimate)):
@@ -208,6 +212,7 @@ class LoopPeer(BenchPeer):
         self.diag.clear()
         self.estimate.clear()
         self.est_diag.clear()
+        self.hops.clear()
 
 
 def percentiles(values, scale=1.0):
@@ -215,6 +220,63 @@ def percentiles(values, scale=1.0):
     if v.size == 0:
         return None, None
     return float(np.percentile(v, 50)), float(np.percentile(v, 99))
+
+
+class HopRecorder:
+    """The peer's record of ``estimate/deflection`` (arrival ns, stamp ns): with the wheel
+    and the sinkage estimate it gives the arrival of the second estimate of a stamp, the one
+    the controller answers (its ``deflection`` mode pairs the two)."""
+
+    def __init__(self, node):
+        self.deflection = []
+        topic = itf.ESTIMATE_DEFLECTION
+        node.create_subscription(topic.type, topic.name, self._on_deflection, topic.qos,
+                                 raw=True)
+
+    def _on_deflection(self, data):
+        self.deflection.append((time.time_ns(), raw_stamp_ns(data)))
+
+    def clear(self):
+        self.deflection.clear()
+
+
+#: The hops of the end-to-end latency, in order (:func:`hop_split`).
+HOPS = ('sensor', 'est', 'ctl', 'e2e')
+HOP_QUANTILES = (50, 90, 99)
+
+
+def hop_split(wheel, sinkage, deflection, command):
+    """p50/p90/p99 (ms) of each hop over the stamps the controller answered: ``sensor``
+    (wheel arrival at the peer - stamp: the simulator's tick lateness, its steps' compute and
+    the publications before the wheel sample, and DDS), ``est`` (arrival of the later of the
+    stamp's two estimates, sinkage and deflection, - wheel arrival), ``ctl`` (command arrival
+    - that estimate's arrival) and ``e2e`` (command arrival - stamp; the sum of the three).
+    ``wheel``, ``command``: (arrival, stamp) arrays, ``sinkage`` (arrival, stamp, valid),
+    ``deflection``: (arrival, stamp) pairs.
+    The median and p90 move less with the machine's load than p99: a change's gain shows in
+    them under load."""
+    out = {'hop_stamps': 0}
+    defl = {int(s): int(r) for r, s in deflection}
+    for r, s, *_ in sinkage:
+        if int(s) in defl:
+            defl[int(s)] = max(defl[int(s)], int(r))
+    wheel_at = {int(s): int(r) for r, s in wheel}
+    rows = [(wheel_at[s] - s, defl[s] - wheel_at[s], int(r) - defl[s], int(r) - s)
+            for r, s in ((int(r), int(s)) for r, s in command)
+            if s in wheel_at and s in defl]
+    if not rows:
+        return out
+    hops = np.asarray(rows, dtype=float) * 1e-6
+    out['hop_stamps'] = len(rows)
+    for j, name in enumerate(HOPS):
+        for q in HOP_QUANTILES:
+            out[f'{name}_q{q}_ms'] = float(np.percentile(hops[:, j], q))
+    return out
+
+
+HOP_COLUMNS = [('figure', 'configuration')] + [
+    (f'{name}_q{q}_ms', f'{name} p{q}') for name in HOPS for q in HOP_QUANTILES] + [
+    ('hop_stamps', 'stamps')]
 
 
 #: Soil of the loop (``--soil``; default: bringup's).
@@ -263,6 +325,7 @@ def measure_loop(label, executor, extra, domain_id, window_s):
     finally:
         peer_data = (list(peer.wheel), list(peer.command), list(peer.diag),
                      list(peer.estimate))
+        hop_data = list(peer.hops.deflection)
         est_diag = np.asarray(peer.est_diag, dtype=np.int64).reshape(-1, 2)
         peer.close()
         loop.stop()
@@ -311,6 +374,7 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         m = np.asarray(matched, dtype=np.int64)
         row['e2e_p50_ms'], row['e2e_p99_ms'] = percentiles(m[:, 0] - m[:, 1], 1e-6)
         row['loop_p50_ms'], row['loop_p99_ms'] = percentiles(m[:, 0] - m[:, 2], 1e-6)
+    row.update(hop_split(wheel, estimate, hop_data, command))
     return row
 
 
@@ -451,6 +515,7 @@ def main(argv=None):
         for r in rows:
             if 'error' in r:
                 print(f'  {r["figure"]}: ERROR {r["error"]}')
+        print(table(rows, HOP_COLUMNS, title='Latency per hop (ms; hop_split)'))
         return
     cost_rows = measure_costs(args.quick, args.tree)
     print(table(cost_rows, COST_COLUMNS, title='Estimator (and controller) CPU per 1 kHz stamp '
@@ -478,6 +543,8 @@ def main(argv=None):
     for r in rows + ping_rows:
         if 'error' in r:
             print(f'  {r["figure"]}: ERROR {r["error"]}')
+    print()
+    print(table(rows, HOP_COLUMNS, title='Latency per hop (ms; hop_split)'))
     print()
     print(table(ping_rows, PING_COLUMNS, title='Executor ping-pong (two processes, 1 kHz)'))
     path = write_result('ros_loop', rows, pingpong=ping_rows, costs=cost_rows,

@@ -10,6 +10,7 @@ simulator:
     executor: 'events'                      # events | single; read-only
     internal_step_s: 0.001                  # s; read-only
     update_period_s: 0.005                  # s; read-only
+    publish_lead_s: 0.002                   # s
     real_time_factor: 1.0
     publish_clock: false                    # read-only
     paused: false

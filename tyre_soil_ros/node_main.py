@@ -14,6 +14,9 @@ The executor is each node's read-only ``executor`` parameter:
 
 MultiThreaded is not offered: it could not hold a 1 kHz timer here (285-433 Hz).
 
+Once built, the node's heap is frozen for the garbage collector (:func:`freeze_heap`):
+a full collection no longer stops a callback for tens of milliseconds.
+
 Signals: rclpy's own handlers are not installed. SIGINT and SIGTERM only set a flag that the
 spin loop checks at least every 0.1 s (between callbacks), so a callback is never interrupted
 half-way (with rclpy's handlers, a Ctrl-C landing in the simulator's timer callback was logged
@@ -21,6 +24,7 @@ as a FATAL exception and its last publications failed on an invalid context); th
 destroyed and the context shut down in order.
 """
 
+import gc
 import os
 import signal
 import time
@@ -97,6 +101,17 @@ def spin(node, kind, stop=()):
                 spin_a_while()
     finally:
         executor.shutdown()
+
+
+def freeze_heap():
+    """Move every object the garbage collector tracks so far (the imports' and the node's:
+    numpy, scipy, rclpy, the filter) into its permanent generation (``gc.freeze()``), so
+    that the collections while spinning traverse only what was made since. Without it a
+    full (generation 2) collection of that heap stopped a node's callbacks for 26-90 ms
+    every ~12 s of the default loop (gc.callbacks timings, doc/simulator.md "Latency");
+    with it the loop saw none. Objects made at start-up are then never collected (a cycle
+    left by the imports stays allocated: start-up garbage only)."""
+    gc.freeze()
 
 
 def process_age_s():
@@ -205,6 +220,7 @@ def _run(node_class, name, args, fatal, stop, start):
         if start is not None:
             start.release()
         node.get_logger().info(startup_line(marks))
+        freeze_heap()
         kind = (node.get_parameter('executor').value if node.has_parameter('executor')
                 else 'events')
         spin(node, kind, stop)

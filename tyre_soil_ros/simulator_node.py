@@ -10,6 +10,7 @@ command messages into values and the loop's samples into messages on the topics 
 stamps come from the node clock. Tests call :meth:`SimulatorNode.advance` (``paused: true``).
 """
 
+import ctypes
 import time
 
 # (OPENBLAS_NUM_THREADS=1 is set by the package's __init__, before numpy loads.)
@@ -23,6 +24,22 @@ from . import node_main
 from .loop.simulator import SimulatorLoop
 from .ros_params import ParameterSet
 from .schemas.simulator import SCHEMA
+
+#: prctl(2) option PR_SET_TIMERSLACK (linux/prctl.h) and the slack the node asks for (ns).
+PR_SET_TIMERSLACK = 29
+TIMER_SLACK_NS = 1000
+
+
+def set_timer_slack(slack_ns=TIMER_SLACK_NS):
+    """Set this thread's timer slack (Linux; the default is 50 us, prctl(2)): the wait for a
+    sample's due time (SimulatorNode.advance) then wakes within microseconds of it, not up
+    to 50 us after it. True if set; elsewhere nothing happens."""
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, slack_ns, 0, 0,
+                                                       0) == 0
+    except (OSError, AttributeError):
+        return False
+
 
 #: Command topics: channel name -> (topic, message reader).
 COMMANDS = {'force': (itf.FORCE_COMMAND, conv.read_force),
@@ -87,6 +104,7 @@ class SimulatorNode(Node):
             'wheel', 'deflection', 'load', 'actuator_force', 'pressure', 'speed')}
         self._write['truth'] = self._write_truth
         self._now_ns = node_main.NodeClock(self).now_ns
+        set_timer_slack()            # the executor spins on this (the constructing) thread
 
         for kind, (topic, _) in COMMANDS.items():
             itf.subscription(self, topic, lambda msg, kind=kind: self._on_command(kind, msg))
@@ -136,22 +154,54 @@ class SimulatorNode(Node):
 
     # -- stepping and publishing ----------------------------------------------------------
     def _on_timer(self):
+        # The two clocks read together, the node clock first: a stamp (node clock) maps onto
+        # the steady clock the wait for it runs on (advance), late by the time between the
+        # two reads, never early.
+        now_ns = self._now_ns()
         wall = time.monotonic()
-        self.advance(self.loop.steps_due(wall), wall)
+        self.advance(self.loop.steps_due(wall), wall, now_ns)
 
-    def advance(self, n, wall_s=None):
+    def advance(self, n, wall_s=None, now_ns=None):
         """Advance the plant by ``n`` internal steps, publishing every sample that falls due
-        (and /clock after them); ``wall_s``: the timer tick's steady-clock time (samples
-        stamped when due on the wall-clock lock, SimulatorLoop.advance)."""
+        (and /clock after them); ``wall_s``: the timer tick's steady-clock time, ``now_ns``
+        the node clock read with it (samples stamped when due on the wall-clock lock,
+        SimulatorLoop.advance).
+
+        A sample stamped after ``now_ns`` (the plant is stepped ``lead_s`` ahead, or a tick
+        came a little early) is published when it falls due, never before: the node waits
+        (sleeps) until the steady clock reaches ``wall_s`` + (stamp - ``now_ns``), at most
+        ``lead_s`` plus a step. The samples of a stamp go out in the loop's order (wheel and
+        deflection first: what the estimator waits for)."""
         if n <= 0:
             return
-        now_ns = 0 if self.loop.clock_mode else self._now_ns()
+        if self.loop.clock_mode:
+            now_ns = 0
+        elif now_ns is None:
+            now_ns = self._now_ns()
         write = self._write
-        for stream, stamp_ns, value in self.loop.advance(n, now_ns, wall_s):
+        samples = self.loop.advance(n, now_ns, wall_s)
+        due_ns = now_ns if wall_s is not None and not self.loop.clock_mode else None
+        for stream, stamp_ns, value in samples:
+            if due_ns is not None and stamp_ns > due_ns:
+                self._wait_until(wall_s + (stamp_ns - now_ns) / 1e9)
+                due_ns = stamp_ns
             write[stream](stream, stamp_ns, value)
+            if stream == 'wheel' and due_ns is not None:
+                # Its age when handed to DDS: steady clock now - when it fell due.
+                self.loop.wheel_published(time.monotonic() - wall_s
+                                          - (stamp_ns - now_ns) / 1e9)
         if self._clock_topic:
             self._clock_msg.clock = conv.ns_to_stamp(self.loop.sim_time_ns)
             self._pub['clock'].publish(self._clock_msg)
+
+    def _wait_until(self, wall_s):
+        """Sleep until the steady clock reads ``wall_s`` (bounded by the lead and a step of
+        wall time: a guard, never reached on a steady clock)."""
+        wait = wall_s - time.monotonic()
+        if wait > 0.0:
+            loop = self.loop
+            time.sleep(min(wait, loop.lead_s + loop.dt / loop.values['real_time_factor']))
+        self.loop.waited_s += max(wait, 0.0)
 
     def _write_sample(self, key, stamp_ns, value):
         """A sensor sample: wheel and deflection (position, velocity), load and actuator

@@ -241,7 +241,8 @@ def test_the_lock_moves_onto_the_timer_phase_so_samples_are_published_when_due()
     # A 5 ms timer whose first tick (the anchor) came 1 ms late; every later tick is on the
     # timer's own schedule plus 0-0.3 ms of jitter (seeded). Locked to the late anchor, each
     # 200 Hz wheel sample would fall due 1 ms after a tick and wait 4 ms more to be published.
-    loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0)
+    # No lead: each tick steps the plant to the wall clock (the lead: the next test).
+    loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0, publish_lead_s=0.0)
     rng = np.random.default_rng(7)
     schedule = 50.0
     loop.steps_due(schedule + 0.001)
@@ -262,6 +263,53 @@ def test_the_lock_moves_onto_the_timer_phase_so_samples_are_published_when_due()
     assert moved.sum() == 1                                 # stamps 5 ms apart, but once:
     assert 5.0 < gaps[moved][0] < 5.0 + 5.0                 # later, by less than a period
     assert abs(loop.sim_time_s - (0.005 * 200 - 0.001)) < 0.0055  # sim time lost < a period
+
+
+def test_with_a_lead_the_plant_runs_ahead_and_the_timer_is_locked_before_each_sample():
+    # The same timer (first tick 1 ms late, 0-0.3 ms of jitter) with a 2 ms lead: each tick
+    # steps the plant 2 ms past the wall clock, and the lock moves so that the tick comes
+    # 2 ms (give or take half a step and the jitter) before the wheel sample it computes
+    # falls due (the node publishes it at its stamp: test_simulator_node).
+    loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0,
+                     publish_lead_s=0.002)
+    assert loop.lead_s == 0.002
+    rng = np.random.default_rng(7)
+    schedule = 50.0
+    loop.steps_due(schedule + 0.001)
+    ahead, stamps = {}, []
+    for k in range(1, 201):
+        wall = schedule + 0.005 * k + rng.uniform(0.0, 0.0003)
+        now_ns = round(wall * NS)
+        wheel = [s for s in loop.advance(loop.steps_due(wall), now_ns, wall)
+                 if s.stream == 'wheel']
+        assert len(wheel) == (0 if k == 1 else 1)            # one wheel sample per tick
+        ahead.update((k, (s.stamp_ns - now_ns) / 1e6) for s in wheel)
+        stamps += [s.stamp_ns for s in wheel]
+    window = PHASE_WINDOW_TICKS
+    # Locked to the late anchor: each sample 2 ms old (and the jitter) at its tick.
+    assert all(-2.0 - 0.3 - 1e-6 <= ahead[k] <= -2.0 + 1e-6 for k in range(2, window))
+    # On the timer's phase: due 2 ms after its tick, give or take half a step and the
+    # jitter (the lock is on the least jitter of the window it moved at).
+    assert all(2.0 - 0.5 - 0.3 - 1e-6 <= ahead[k] <= 2.0 + 0.3 + 1e-6
+               for k in range(window + 1, 201))
+    assert loop.phase_shifts == 1
+    gaps = np.diff(stamps) / 1e6
+    assert (~np.isclose(gaps, 5.0, atol=1e-5)).sum() == 1   # evenly spaced but at the move
+    # Never more than the lead ahead of the wall clock; the move lost less than a period.
+    lag = 0.005 * 200 - 0.001 - loop.sim_time_s
+    assert -0.002 - 1e-9 <= lag < 0.0055
+
+
+def test_the_lead_applies_to_a_node_clock_timer_on_the_wheel_phase_only():
+    assert make_loop(publish_clock=False).lead_s == 0.002               # the default
+    assert make_loop(publish_clock=False, publish_lead_s=0.0).lead_s == 0.0
+    assert make_loop(publish_clock=True).lead_s == 0.0                  # simulated time
+    # A 1 ms timer (or 1 kHz wheel samples): no phase to lock, no lead.
+    assert make_loop(publish_clock=False, update_period_s=0.001).lead_s == 0.0
+    assert make_loop(publish_clock=False, wheel_rate_hz=1000.0).lead_s == 0.0
+    # At most half the timer period (a 2 ms timer, 500 Hz samples).
+    assert make_loop(publish_clock=False, update_period_s=0.002,
+                     wheel_rate_hz=500.0).lead_s == 0.001
 
 
 def test_a_lock_already_on_the_timer_phase_is_not_moved():
@@ -658,7 +706,8 @@ def test_diagnostics_values_and_achieved_rates():
     assert level == 'warn' and message == ('2 publishers on the force command topic; '
                                            '3 publishers on the pressure command topic')
     keys = ['sim_time_s', 'steps', 'achieved_step_rate_hz', 'achieved_real_time_factor',
-            'real_time_factor', 'overruns', 'phase_shifts', 'ticks', 'paused', 'plant', 'tyre',
+            'real_time_factor', 'overruns', 'phase_shifts', 'ticks', 'paused', 'lead_s',
+            'waited_s', 'wheel_publish_age_mean_ms', 'wheel_publish_age_max_ms', 'plant', 'tyre',
             'soil_profile',
             'terrain_changes', 'pending_terrain_changes', 'actuation', 'tyre_pressure_kpa',
             'load_n', 'sinkage_m', 'deflection_m', 'contact', 'subsoil_damping', 'in_contact',

@@ -9,6 +9,8 @@ tests start ``simulator`` and talk to it over DDS with a :class:`Peer`.
 
 import copy
 import math
+import struct
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
@@ -153,6 +155,45 @@ def test_without_clock_the_stamps_come_from_the_node_clock(make_node):
     np.testing.assert_allclose(np.diff(stamps), 1_000_000, rtol=0, atol=512)
     assert before - 512 <= stamps[-1] <= after + 512
     assert before <= node.now_ns() - (after - before) <= node.get_clock().now().nanoseconds
+
+
+def test_each_sample_goes_out_at_its_stamp_never_before_wheel_and_deflection_first(
+        make_node):
+    # The node's own timer callback, called on a 5 ms schedule (the node is not spun): with
+    # the default 2 ms lead each tick steps the plant ahead and waits for the wheel sample
+    # it computed to fall due. Every sample is handed to DDS at or after its stamp (the
+    # node clock), and a stamp's samples go out wheel, deflection, then the rest.
+    node = make_node(publish_clock=False, paused=False)
+    assert node.loop.lead_s == 0.002
+    out = []
+    for key in ('wheel', 'deflection', 'load', 'actuator_force', 'pressure', 'truth_state',
+                'speed'):
+        publisher = node._pub[key]
+
+        def publish(data, key=key, original=publisher.publish):
+            sec, nanosec = struct.unpack_from('<iI', data, 4)   # the CDR header's stamp
+            out.append((time.time_ns(), key, sec * NS + nanosec))
+            original(data)
+        publisher.publish = publish
+    start = time.monotonic()
+    for k in range(80):
+        delay = start + 0.005 * k - time.monotonic()
+        if delay > 0.0:
+            time.sleep(delay)
+        node._on_timer()
+    wheel = [stamp for _, key, stamp in out if key == 'wheel']
+    assert len(wheel) >= 60 and node.loop.steps >= 300
+    early = [(key, (stamp - at) / 1e6) for at, key, stamp in out if at < stamp]
+    assert not early                                      # (key, ms before the stamp)
+    assert node.loop.waited_s > 0.0                       # it did wait for its samples
+    order = {}
+    for _, key, stamp in out:
+        order.setdefault(stamp, []).append(key)
+    assert {tuple(keys[:3]) for keys in order.values()} == {
+        ('wheel', 'deflection', 'load')}
+    values = node.diagnostic_status().values
+    ages = {kv.key: kv.value for kv in values}
+    assert float(ages['lead_s']) == 0.002 and float(ages['wheel_publish_age_max_ms']) >= 0.0
 
 
 def test_topics_types_and_qos_are_the_interface(make_node):

@@ -130,6 +130,8 @@ class SimulatorLoop:
         self._anchor = None          # (wall time, steps) the simulation is locked to
         self._phase = (0, math.inf)  # (ticks, least phase in steps) of the phase window
         self.phase_shifts = 0        # times the lock was moved onto the timer's phase
+        self.waited_s = 0.0          # wall time the node waited for samples to fall due
+        self._age = (0, 0.0, 0.0)    # wheel samples' (count, sum, max) age at publication
         self._elements_key = self._elements = self._elements_config = None
         self._diag_mark = (wall_s, 0, 0)
         self._rates = (0.0, 0.0)
@@ -236,12 +238,14 @@ class SimulatorLoop:
             return 0
         rtf = v['real_time_factor']
         self.ticks += 1
+        lead = self.lead_s * rtf / self.dt
         if self._anchor is None:
-            self._anchor = (wall_s, self.steps)
+            # The steps done are the lead ahead of the wall clock from here on.
+            self._anchor = (wall_s, self.steps - lead)
             self._phase = (0, math.inf)
             return 0
         wall0, steps0 = self._anchor
-        target = self._aligned(steps0 + (wall_s - wall0) * rtf / self.dt, rtf)
+        target = self._aligned(steps0 + (wall_s - wall0) * rtf / self.dt + lead, rtf)
         # Rounded, not floored: a tick a few microseconds early must not push the sample that
         # falls due at the end of this batch into the next one (5 ms older when published).
         n = int(round(target)) - self.steps
@@ -249,9 +253,29 @@ class SimulatorLoop:
         if n > limit:
             self.overruns += 1
             n = limit
-            self._anchor = (wall_s, self.steps + n)
+            self._anchor = (wall_s, self.steps + n - lead)
             self._phase = (0, math.inf)
         return max(n, 0)
+
+    @property
+    def lead_s(self):
+        """The lead in effect (wall s): ``publish_lead_s`` on a phase-locked timer (the
+        simulation then steps that far ahead of the wall clock; :meth:`steps_due`), at most
+        half the timer period; 0 with ``publish_clock`` or a timer without a fixed phase."""
+        v = self.values
+        if self.clock_mode or self._common_steps(v['real_time_factor']) is None:
+            return 0.0
+        return min(float(v['publish_lead_s']), 0.5 * self.period_s)
+
+    def _common_steps(self, rtf):
+        """Steps of the common period of the timer and the wheel stream, or None when the
+        timer has no fixed phase against the wheel samples (a period that is not a whole
+        number of steps, or a common period of one step)."""
+        q = self.period_s * rtf / self.dt
+        if abs(q - round(q)) > 1e-6:
+            return None
+        common = math.gcd(max(1, int(round(q))), self.dividers['wheel'].period_steps)
+        return None if common == 1 else common
 
     def _aligned(self, target, rtf):
         """The lock's step target, moved once per :data:`PHASE_WINDOW_TICKS` ticks onto the
@@ -270,13 +294,10 @@ class SimulatorLoop:
         of steps (some real-time factors) has no fixed phase and is left alone, and so is a
         common period of one step (a 1 ms timer, or 1 kHz wheel samples).
         """
-        q = self.period_s * rtf / self.dt
-        if abs(q - round(q)) > 1e-6:
+        common = self._common_steps(rtf)
+        if common is None:           # no fixed phase (a sample waits at most a step)
             return target
         div = self.dividers['wheel']
-        common = math.gcd(max(1, int(round(q))), div.period_steps)
-        if common == 1:              # a sample never waits more than a step: nothing to move
-            return target
         phase = (target - (self.steps + div.steps_to_next)) % common
         ticks, least = self._phase
         ticks, least = ticks + 1, min(least, phase)
@@ -290,6 +311,12 @@ class SimulatorLoop:
         self._anchor = (wall0 + least * self.dt / rtf, steps0)
         self.phase_shifts += 1
         return target - least
+
+    def wheel_published(self, age_s):
+        """A wheel sample went out ``age_s`` (wall) after it fell due (the node measures it):
+        the window of :meth:`status`'s ``wheel_publish_age_*``."""
+        count, total, most = self._age
+        self._age = (count + 1, total + age_s, max(most, age_s))
 
     # -- commands -------------------------------------------------------------------------
     def actuator(self, now_ns):
@@ -438,6 +465,8 @@ class SimulatorLoop:
             self._rates = ((self.steps - steps0) / (wall_s - t0),
                            (self.sim_time_ns - sim0) / NS / (wall_s - t0))
         self._diag_mark = (wall_s, self.steps, self.sim_time_ns)
+        count, total, most = self._age
+        self._age = (0, 0.0, 0.0)
         problems = [f'{count} publishers on the {name} command topic'
                     for name, count in publishers.items() if count > 1]
         active = self.channels.get(self.actuation)
@@ -455,6 +484,9 @@ class SimulatorLoop:
             'achieved_real_time_factor': float(self._rates[1]),
             'real_time_factor': float(v['real_time_factor']), 'overruns': self.overruns,
             'phase_shifts': self.phase_shifts, 'ticks': self.ticks, 'paused': v['paused'],
+            'lead_s': self.lead_s, 'waited_s': self.waited_s,
+            'wheel_publish_age_mean_ms': total / count * 1e3 if count else None,
+            'wheel_publish_age_max_ms': most * 1e3 if count else None,
             'plant': v['plant'],
             'tyre': v['tyre'], 'soil_profile': self.plant.config.soil.name,
             'terrain_changes': self.terrain_changes,

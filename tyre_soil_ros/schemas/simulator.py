@@ -22,6 +22,13 @@ SCHEMA = [
     Param('update_period_s', 0.005, 'Period of the wall-clock timer that advances the '
           'simulation (steps are done in batches; 0.001 for smooth 1 kHz streams)', 's', 1e-4,
           0.1, read_only=True),
+    Param('publish_lead_s', 0.002, 'Wall time the plant is stepped ahead of the clock at '
+          'each timer tick, the timer locked that much before a wheel sample falls due: the '
+          'steps are computed before their samples fall due and each sample is published at '
+          'its stamp (the node waits for it; never before). Applies to a timer locked on the '
+          "wheel stream's phase (a timer period of whole steps sharing more than one step "
+          'with the wheel period) without publish_clock, at most half update_period_s; 0: a '
+          'sample goes out at the first tick after it falls due', 's', 0.0, 0.05),
     Param('real_time_factor', 1.0, 'Simulated seconds per wall second (1.0 = wall clock; '
           'larger runs faster when the machine can)', '', 0.01, 1000.0),
     Param('publish_clock', False, 'Publish /clock with the simulated time and stamp every '

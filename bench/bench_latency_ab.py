@@ -1,0 +1,68 @@
+"""The default loop's latency per hop, this tree against another, in alternating rounds.
+
+    python bench/bench_latency_ab.py --base DIR [--rounds N] [--window S]
+
+``DIR`` is another checkout's source tree (e.g. ``git archive main | tar -x -C DIR``). Each
+round runs the default loop (``bench_ros_loop.py --loop-only 0``: bringup default, 5 ms
+timer, 200 Hz sensors) once with the nodes importing ``DIR`` and once with this tree (which
+goes first alternates by round), the same peer and the same commands, on the same ROS domain
+(BENCH_DOMAIN_BASE), and prints each run's hops (``bench_ros_loop.hop_split``: p50/p90/p99
+of the sensor age, the estimator, the controller and the end-to-end latency), its CPU and
+the load average at its end, then the median over the rounds of each tree. On a busy
+machine only rounds compare: a pair runs within ~30 s, under about the same load.
+"""
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+
+import bench_ros_loop as brl  # noqa: E402
+from common import REPO, table  # noqa: E402
+
+COLUMNS = [('round', 'round'), ('tree', 'tree'), ('load', 'load')] + brl.HOP_COLUMNS[1:] + [
+    ('cpu_simulator', 'CPU sim'), ('cpu_estimator', 'CPU est'),
+    ('cpu_controller', 'CPU ctl'), ('step_rate_hz', 'steps/s'), ('overruns', 'overruns')]
+
+
+def run(tree, window, domain):
+    brl.NODE_TREE[0] = tree
+    row = brl.measure_loop('default loop', 'main', {}, domain, window)
+    row['load'] = os.getloadavg()[0]
+    return row
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--base', required=True, help='the other source tree')
+    parser.add_argument('--rounds', type=int, default=3)
+    parser.add_argument('--window', type=float, default=12.0, help='window per run (s)')
+    args = parser.parse_args(argv)
+    trees = {'base': os.path.abspath(args.base), 'this': REPO}
+    rows = []
+    for k in range(args.rounds):
+        order = ('base', 'this') if k % 2 == 0 else ('this', 'base')
+        for name in order:
+            row = run(trees[name], args.window, brl.DOMAIN_BASE)
+            row.update(round=k + 1, tree=name)
+            rows.append(row)
+            print(table([row], COLUMNS), flush=True)
+            if 'error' in row:
+                print(f'  ERROR {row["error"]}', flush=True)
+    print()
+    print(table(rows, COLUMNS, title=f'Default loop per hop (ms), {args.window:g} s windows'))
+    medians = []
+    for name in trees:
+        mine = [r for r in rows if r['tree'] == name and 'error' not in r]
+        if mine:
+            med = {key: float(np.median([r[key] for r in mine if r.get(key) is not None]))
+                   for key, _ in COLUMNS[2:] if any(r.get(key) is not None for r in mine)}
+            medians.append(dict(med, round='median', tree=name))
+    print(table(medians, COLUMNS, title='Median over the rounds'))
+
+
+if __name__ == '__main__':
+    main()
