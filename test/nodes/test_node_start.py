@@ -56,3 +56,29 @@ def test_the_placeholder_goes_once_the_node_is_built(domain_id, tmp_path):
     assert 0.0 < age <= seen + 0.02, (line, seen)
     interpreter = float(re.search(r'interpreter (-?[0-9.]+) s', line).group(1))
     assert interpreter >= -0.02, line
+
+
+def test_the_heap_of_a_built_node_is_frozen_for_the_garbage_collector(domain_id):
+    """node_main.run freezes what the start-up made (gc.freeze) before it spins: a full
+    collection then no longer traverses the imports' objects while a callback waits."""
+    import gc
+    import signal
+
+    from rclpy.node import Node
+
+    stop = []
+
+    class Probe(Node):
+        def __init__(self):
+            super().__init__('freeze_probe')
+            stop.append(signal.SIGINT)           # spin returns at once
+
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    gc.unfreeze()
+    try:
+        assert node_main.run(Probe, 'freeze_probe', args=[], stop=stop) == 0
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
