@@ -267,37 +267,40 @@ def test_the_lock_moves_onto_the_timer_phase_so_samples_are_published_when_due()
 
 def test_with_a_lead_the_plant_runs_ahead_and_the_timer_is_locked_before_each_sample():
     # The same timer (first tick 1 ms late, 0-0.3 ms of jitter) with a 2 ms lead: each tick
-    # steps the plant 2 ms past the wall clock, and the lock moves so that the tick comes
-    # 2 ms (give or take half a step and the jitter) before the wheel sample it computes
-    # falls due (the node publishes it at its stamp: test_simulator_node).
+    # steps the plant 2 ms past the wall clock, and the lock moves so that the earliest tick
+    # comes half the lead (give or take half a step) before the wheel sample it computes
+    # falls due: a tick up to 1.5 ms early still computes it, one up to 1 ms late (less the
+    # compute) still publishes it at its stamp (the node waits for it: test_simulator_node).
     loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0,
                      publish_lead_s=0.002)
     assert loop.lead_s == 0.002
     rng = np.random.default_rng(7)
     schedule = 50.0
     loop.steps_due(schedule + 0.001)
+    window = PHASE_WINDOW_TICKS
     ahead, stamps = {}, []
     for k in range(1, 201):
         wall = schedule + 0.005 * k + rng.uniform(0.0, 0.0003)
         now_ns = round(wall * NS)
         wheel = [s for s in loop.advance(loop.steps_due(wall), now_ns, wall)
                  if s.stream == 'wheel']
-        assert len(wheel) == (0 if k == 1 else 1)            # one wheel sample per tick
+        # One wheel sample per tick; the tick the lock moves at leaves it to the next one.
+        assert len(wheel) == (0 if k == window else 1)
         ahead.update((k, (s.stamp_ns - now_ns) / 1e6) for s in wheel)
         stamps += [s.stamp_ns for s in wheel]
-    window = PHASE_WINDOW_TICKS
-    # Locked to the late anchor: each sample 2 ms old (and the jitter) at its tick.
-    assert all(-2.0 - 0.3 - 1e-6 <= ahead[k] <= -2.0 + 1e-6 for k in range(2, window))
-    # On the timer's phase: due 2 ms after its tick, give or take half a step and the
-    # jitter (the lock is on the least jitter of the window it moved at).
-    assert all(2.0 - 0.5 - 0.3 - 1e-6 <= ahead[k] <= 2.0 + 0.3 + 1e-6
+    # Locked to the late anchor the ticks come early: each computes a sample the whole lead
+    # (less the jitter) ahead.
+    assert all(2.0 - 0.3 - 1e-6 <= ahead[k] <= 2.0 + 1e-6 for k in range(1, window))
+    # On the timer's phase: due half the lead after its tick, give or take half a step and
+    # the jitter (the lock is on the least jitter of the window it moved at).
+    assert all(1.0 - 0.5 - 0.3 - 1e-6 <= ahead[k] <= 1.0 + 0.3 + 1e-6
                for k in range(window + 1, 201))
     assert loop.phase_shifts == 1
     gaps = np.diff(stamps) / 1e6
     assert (~np.isclose(gaps, 5.0, atol=1e-5)).sum() == 1   # evenly spaced but at the move
     # Never more than the lead ahead of the wall clock; the move lost less than a period.
     lag = 0.005 * 200 - 0.001 - loop.sim_time_s
-    assert -0.002 - 1e-9 <= lag < 0.0055
+    assert -0.002 - 1e-9 <= lag < 0.005
 
 
 def test_the_lead_applies_to_a_node_clock_timer_on_the_wheel_phase_only():
@@ -319,7 +322,8 @@ def test_a_lock_already_on_the_timer_phase_is_not_moved():
     for k in range(1, 101):
         wall = 20.0 + 0.005 * k + rng.uniform(0.0, 0.0004)
         loop.advance(loop.steps_due(wall), round(wall * NS), wall)
-    assert loop.phase_shifts == 0 and loop.steps == 500
+    # (The plant half the default 2 ms lead, a step, ahead of the wall clock.)
+    assert loop.phase_shifts == 0 and loop.steps == 500 + 1
 
 
 # -- terrain and runtime changes ----------------------------------------------------------------

@@ -231,6 +231,11 @@ class SimulatorLoop:
         lag is dropped (the simulation runs slower than requested) and counted in
         ``overruns``. The first tick (and the first after a pause or a change of
         ``real_time_factor``) anchors the lock and returns 0; paused, it is always 0.
+
+        With a lead (:attr:`lead_s`) the plant is stepped that far past the wall clock: the
+        samples of the steps done by a tick fall due up to the lead after it, and the node
+        publishes each at its stamp. The lock keeps a wheel sample due half the lead after
+        the earliest tick of a phase window (:meth:`_aligned`).
         """
         v = self.values
         if v['paused']:
@@ -240,12 +245,14 @@ class SimulatorLoop:
         self.ticks += 1
         lead = self.lead_s * rtf / self.dt
         if self._anchor is None:
-            # The steps done are the lead ahead of the wall clock from here on.
-            self._anchor = (wall_s, self.steps - lead)
+            # The steps done are half the lead ahead of the wall clock from here on (the
+            # phase lock keeps a wheel sample half the lead past the earliest tick).
+            self._anchor = (wall_s, self.steps - lead / 2)
             self._phase = (0, math.inf)
             return 0
         wall0, steps0 = self._anchor
-        target = self._aligned(steps0 + (wall_s - wall0) * rtf / self.dt + lead, rtf)
+        target = self._aligned(steps0 + (wall_s - wall0) * rtf / self.dt + lead, rtf,
+                               lead / 2)
         # Rounded, not floored: a tick a few microseconds early must not push the sample that
         # falls due at the end of this batch into the next one (5 ms older when published).
         n = int(round(target)) - self.steps
@@ -253,7 +260,7 @@ class SimulatorLoop:
         if n > limit:
             self.overruns += 1
             n = limit
-            self._anchor = (wall_s, self.steps + n - lead)
+            self._anchor = (wall_s, self.steps + n - lead / 2)
             self._phase = (0, math.inf)
         return max(n, 0)
 
@@ -277,16 +284,20 @@ class SimulatorLoop:
         common = math.gcd(max(1, int(round(q))), self.dividers['wheel'].period_steps)
         return None if common == 1 else common
 
-    def _aligned(self, target, rtf):
-        """The lock's step target, moved once per :data:`PHASE_WINDOW_TICKS` ticks onto the
-        timer's phase, so that a wheel sample falls due just before a tick, not just after
-        one (where it waits a whole timer period to be published).
+    def _aligned(self, target, rtf, centre=0.0):
+        """The lock's step target (``target``: where the plant is to be stepped to, the lead
+        included), moved once per :data:`PHASE_WINDOW_TICKS` ticks onto the timer's phase,
+        so that a tick computes the wheel sample that falls due ``centre`` steps before the
+        window's earliest tick's target (half the lead: a tick up to that much early still
+        computes it, one up to the other half late still publishes it on time), not one
+        that falls due just after it (where it waits a whole timer period).
 
         The lock is anchored at the first tick, whose lateness is arbitrary (a just-started
         node's first tick is often late), while the timer keeps its own schedule: with a
         5 ms timer and 200 Hz sensors a first tick 4 ms late leaves every sample 4 ms old
         when published. The phase of a tick is how many steps (mod the common period of the
-        timer and the wheel stream) it comes after a wheel sample's due step; timer ticks
+        timer and the wheel stream) its target less ``centre`` comes after a wheel sample's
+        due step; timer ticks
         are never early, so the least phase of a window is the lock's offset from the
         timer's schedule. If it exceeds half a step the anchor moves that much later: the
         next stamps are later by that much (once; at most one common period), stamps stay
@@ -298,7 +309,7 @@ class SimulatorLoop:
         if common is None:           # no fixed phase (a sample waits at most a step)
             return target
         div = self.dividers['wheel']
-        phase = (target - (self.steps + div.steps_to_next)) % common
+        phase = (target - centre - (self.steps + div.steps_to_next)) % common
         ticks, least = self._phase
         ticks, least = ticks + 1, min(least, phase)
         if ticks < PHASE_WINDOW_TICKS:
