@@ -58,7 +58,9 @@ class ControllerNode(Node):
         itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR, self.on_actuator_force, raw=True)
         # Until the first valid estimate the held pressure is the tyre's measured one, so a
         # (re)started controller holds what the tyre has instead of jumping to the nominal.
-        itf.subscription(self, itf.PRESSURE_SENSOR, self.on_pressure)
+        # Serialized (raw): read only while it is wanted (it arrives with the sensor samples
+        # the estimator is working on; afterwards it costs a check, not a deserialization).
+        itf.subscription(self, itf.PRESSURE_SENSOR, self.on_pressure, raw=True)
         self._watchdog = self.create_timer(v['watchdog_period_s'], self.on_watchdog)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(v['diagnostics_period_s'],
@@ -121,7 +123,12 @@ class ControllerNode(Node):
         return self._apply(self.loop.load(load, now))
 
     def on_pressure(self, msg):
-        """sensors/tyre_pressure: the held pressure before any valid estimate."""
+        """sensors/tyre_pressure (serialized, or a message): the held pressure before any
+        valid estimate; ignored, unread, once one was answered."""
+        if not self.loop.wants_pressure:
+            return
+        if isinstance(msg, bytes):
+            msg = conv.deserialize(msg, itf.PRESSURE_SENSOR.type)
         now = self.now_ns()
         try:
             self._stamp(msg, 'pressure', now)

@@ -128,6 +128,11 @@ def test_commands_answer_estimates_with_their_stamp(harness):
         assert conv.stamp_to_ns(msg.header.stamp) == s     # answers that estimate
         assert conv.stamp_to_ns(h.pressure[-1].header.stamp) == s
         forces.append(msg.wrench.force.z)
+    # Answered: the tyre pressure is not read any more (its bytes are not even parsed).
+    assert not h.node.loop.wants_pressure
+    rejections = dict(h.node.loop.rejections)
+    h.node.on_pressure(b'\x00\x01\x00\x00')
+    assert h.node.loop.rejections == rejections
     # Bumpless start from the safe state's zero force, then forward-Euler PI:
     # u1 = 0; u2 = Ki e dt1 (dt1 = watchdog period, no history); u3 = u2 + Ki e dt.
     assert forces[0] == pytest.approx(0.0, abs=1e-9)
