@@ -225,19 +225,41 @@ def percentiles(values, scale=1.0):
 class HopRecorder:
     """The peer's record of ``estimate/deflection`` (arrival ns, stamp ns): with the wheel
     and the sinkage estimate it gives the arrival of the second estimate of a stamp, the one
-    the controller answers (its ``deflection`` mode pairs the two)."""
+    the controller answers (its ``deflection`` mode pairs the two). Also the simulator's own
+    measure of the sensor hop from /diagnostics: ``wheel_publish_age_mean_ms`` and ``_max_ms``
+    (a wheel sample handed to DDS minus its stamp, per diagnostics period; a tree without
+    them gives none), which the peer's scheduling does not enter."""
 
     def __init__(self, node):
         self.deflection = []
+        self.publish_age = []                      # (mean ms, max ms) per period
         topic = itf.ESTIMATE_DEFLECTION
         node.create_subscription(topic.type, topic.name, self._on_deflection, topic.qos,
                                  raw=True)
+        topic, msg_type, qos = itf.DIAGNOSTICS
+        node.create_subscription(msg_type, topic, self._on_diag, qos)
 
     def _on_deflection(self, data):
         self.deflection.append((time.time_ns(), raw_stamp_ns(data)))
 
+    def _on_diag(self, msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get('wheel_publish_age_mean_ms', 'None') != 'None':
+                self.publish_age.append((float(values['wheel_publish_age_mean_ms']),
+                                         float(values['wheel_publish_age_max_ms'])))
+
     def clear(self):
         self.deflection.clear()
+        self.publish_age.clear()
+
+    def publish_age_row(self):
+        """{'sim_pub_age_mean_ms', 'sim_pub_age_max_ms'} over the periods recorded."""
+        if not self.publish_age:
+            return {}
+        ages = np.asarray(self.publish_age)
+        return {'sim_pub_age_mean_ms': float(ages[:, 0].mean()),
+                'sim_pub_age_max_ms': float(ages[:, 1].max())}
 
 
 #: The hops of the end-to-end latency, in order (:func:`hop_split`).
@@ -276,7 +298,8 @@ def hop_split(wheel, sinkage, deflection, command):
 
 HOP_COLUMNS = [('figure', 'configuration')] + [
     (f'{name}_q{q}_ms', f'{name} p{q}') for name in HOPS for q in HOP_QUANTILES] + [
-    ('hop_stamps', 'stamps')]
+    ('hop_stamps', 'stamps'), ('sim_pub_age_mean_ms', 'sim pub age mean'),
+    ('sim_pub_age_max_ms', 'max')]
 
 
 #: Soil of the loop (``--soil``; default: bringup's).
@@ -326,6 +349,7 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         peer_data = (list(peer.wheel), list(peer.command), list(peer.diag),
                      list(peer.estimate))
         hop_data = list(peer.hops.deflection)
+        row.update(peer.hops.publish_age_row())
         est_diag = np.asarray(peer.est_diag, dtype=np.int64).reshape(-1, 2)
         peer.close()
         loop.stop()
