@@ -212,18 +212,18 @@ def test_steps_are_locked_to_the_wall_clock_times_the_real_time_factor():
         tick(100.0 + 0.001 * k)
     assert loop.steps == 25                              # 10 ms wall x 2.5 / 1 ms
     tick(100.013)                                        # a late tick catches up
-    assert loop.steps == 33                              # 32.5 steps due: rounded
+    assert loop.steps == 32                              # 32.5 due: the 33rd is not yet
     assert tick(101.0) == 10                             # far behind: at most 4 periods
-    assert loop.steps == 43 and loop.overruns == 1
+    assert loop.steps == 42 and loop.overruns == 1
     tick(101.002)                                        # re-anchored after the overrun
-    assert loop.steps == 48
+    assert loop.steps == 47
     assert loop.request({'paused': True}) is None
     assert tick(102.0) == 0
-    assert loop.steps == 48
+    assert loop.steps == 47
     assert loop.request({'paused': False, 'real_time_factor': 10.0}) is None
     tick(200.0)
     tick(200.001)
-    assert loop.steps == 58
+    assert loop.steps == 57
     assert loop.ticks == 16                              # paused ticks are not counted
     assert loop.status(0.0, {'force': 0, 'pressure': 0})[2]['ticks'] == 16
 
@@ -269,7 +269,7 @@ def test_with_a_lead_the_plant_runs_ahead_and_the_timer_is_locked_before_each_sa
     # The same timer (first tick 1 ms late, 0-0.3 ms of jitter) with a 2 ms lead: each tick
     # steps the plant 2 ms past the wall clock, and the lock moves so that the earliest tick
     # comes half the lead (give or take half a step) before the wheel sample it computes
-    # falls due: a tick up to 1.5 ms early still computes it, one up to 1 ms late (less the
+    # falls due: a tick up to 1.1 ms early still computes it, one up to 1 ms late (less the
     # compute) still publishes it at its stamp (the node waits for it: test_simulator_node).
     loop = make_loop(paused=False, publish_clock=False, wheel_rate_hz=200.0,
                      publish_lead_s=0.002)

@@ -33,6 +33,12 @@ NS = 1_000_000_000
 #: timer's own schedule.
 PHASE_WINDOW_TICKS = 20
 
+#: A tick also does the step that falls due within this fraction of a step after its target
+#: (:meth:`SimulatorLoop.steps_due`; the node publishes its samples when due, waiting at most
+#: this long without a lead). An assumption: 0.1 of the 1 ms step covers a tick a few
+#: microseconds early, and keeps the wait at a 1 ms timer (no lead) to 0.1 ms at most.
+EARLY_STEPS = 0.1
+
 #: Noise std parameters, in the order of :attr:`SimulatorLoop.noise_std`.
 #: Columns of the plant-rate truth log (``truth_log_file``), SI units.
 TRUTH_LOG_COLUMNS = ('time_s', 'wheel_m', 'soil_m', 'subsoil_m', 'wheel_mps', 'soil_mps',
@@ -253,9 +259,11 @@ class SimulatorLoop:
         wall0, steps0 = self._anchor
         target = self._aligned(steps0 + (wall_s - wall0) * rtf / self.dt + lead, rtf,
                                lead / 2)
-        # Rounded, not floored: a tick a few microseconds early must not push the sample that
-        # falls due at the end of this batch into the next one (5 ms older when published).
-        n = int(round(target)) - self.steps
+        # A step due up to EARLY_STEPS after the target is done now (the node waits for its
+        # samples): a tick a few microseconds early must not push the sample that falls due
+        # at the end of this batch into the next one (5 ms older when published), and a
+        # step further ahead is left to the next tick (no long waits on a 1 ms timer).
+        n = int(math.floor(target + EARLY_STEPS)) - self.steps
         limit = max(1, int(math.ceil(4.0 * self.period_s * rtf / self.dt)))
         if n > limit:
             self.overruns += 1
