@@ -1,15 +1,18 @@
-"""The default loop's latency per hop, this tree against another, in alternating rounds.
+"""The default loop's latency per hop, A against B, in alternating rounds.
 
-    python bench/bench_latency_ab.py --base DIR [--rounds N] [--window S]
+    python bench/bench_latency_ab.py [--base DIR] [--base-sim K=V ...] [--rounds N]
+                                     [--window S]
 
-``DIR`` is another checkout's source tree (e.g. ``git archive main | tar -x -C DIR``). Each
-round runs the default loop (``bench_ros_loop.py --loop-only 0``: bringup default, 5 ms
-timer, 200 Hz sensors) once with the nodes importing ``DIR`` and once with this tree (which
-goes first alternates by round), the same peer and the same commands, on the same ROS domain
+B is this tree; A is the source tree ``DIR`` (another checkout, e.g. ``git archive main |
+tar -x -C DIR``; default: this tree too) with the simulator parameters ``--base-sim`` (e.g.
+``publish_lead_s=0``). Each round runs the default loop (``bench_ros_loop.py --loop-only
+0``: bringup default, 5 ms timer, 200 Hz sensors) once as A and once as B (which goes first
+alternates by round), the same peer and the same commands, on the same ROS domain
 (BENCH_DOMAIN_BASE), and prints each run's hops (``bench_ros_loop.hop_split``: p50/p90/p99
-of the sensor age, the estimator, the controller and the end-to-end latency), its CPU and
-the load average at its end, then the median over the rounds of each tree. On a busy
-machine only rounds compare: a pair runs within ~30 s, under about the same load.
+of the sensor age, the estimator, the controller and the end-to-end latency; the
+simulator's own wheel publication age), its CPU and the load average at its end, then the
+median over the rounds of each. On a busy machine only rounds compare: a pair runs within
+~30 s, under about the same load.
 """
 
 import argparse
@@ -28,25 +31,29 @@ COLUMNS = [('round', 'round'), ('tree', 'tree'), ('load', 'load')] + brl.HOP_COL
     ('cpu_controller', 'CPU ctl'), ('step_rate_hz', 'steps/s'), ('overruns', 'overruns')]
 
 
-def run(tree, window, domain):
+def run(tree, sim, window, domain):
     brl.NODE_TREE[0] = tree
-    row = brl.measure_loop('default loop', 'main', {}, domain, window)
+    row = brl.measure_loop('default loop', 'main', sim, domain, window)
     row['load'] = os.getloadavg()[0]
     return row
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--base', required=True, help='the other source tree')
+    parser.add_argument('--base', default=REPO, help='source tree of A (default: this one)')
+    parser.add_argument('--base-sim', nargs='*', default=[], metavar='K=V',
+                        help="A's simulator parameters (numbers)")
     parser.add_argument('--rounds', type=int, default=3)
     parser.add_argument('--window', type=float, default=12.0, help='window per run (s)')
     args = parser.parse_args(argv)
-    trees = {'base': os.path.abspath(args.base), 'this': REPO}
+    sim = {key: float(value) for key, value in (kv.split('=', 1) for kv in args.base_sim)}
+    trees = {'A': (os.path.abspath(args.base), sim), 'B': (REPO, {})}
+    print(f'A: {trees["A"][0]} {sim}; B: {REPO}', flush=True)
     rows = []
     for k in range(args.rounds):
-        order = ('base', 'this') if k % 2 == 0 else ('this', 'base')
+        order = ('A', 'B') if k % 2 == 0 else ('B', 'A')
         for name in order:
-            row = run(trees[name], args.window, brl.DOMAIN_BASE)
+            row = run(*trees[name], args.window, brl.DOMAIN_BASE)
             row.update(round=k + 1, tree=name)
             rows.append(row)
             print(table([row], COLUMNS), flush=True)
