@@ -21,6 +21,9 @@ warm-up, over a window of ``--window`` seconds:
   arrival);
 * estimates: rate and valid fraction of ``estimate/sinkage`` (validity flag in vector.z) and
   the estimator's own latency (estimate arrival - wheel arrival, same stamp);
+* latency per hop (:func:`hop_split`, its own table): p50/p90/p99 of the sensor age, the
+  estimator (the later of a stamp's two estimates), the controller and end to end over the
+  stamps answered, and the simulator's own wheel publication age from its /diagnostics;
 * CPU per node: Delta (utime + stime) of /proc/<pid>/stat over the window / window, in cores;
   resident memory: VmRSS (and peak VmHWM) from /proc/<pid>/status at the end.
 

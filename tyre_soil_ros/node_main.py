@@ -107,10 +107,10 @@ def freeze_heap():
     """Move every object the garbage collector tracks so far (the imports' and the node's:
     numpy, scipy, rclpy, the filter) into its permanent generation (``gc.freeze()``), so
     that the collections while spinning traverse only what was made since. Without it a
-    full (generation 2) collection of that heap stopped a node's callbacks for 26-90 ms
-    every ~12 s of the default loop (gc.callbacks timings, doc/simulator.md "Latency");
-    with it the loop saw none. Objects made at start-up are then never collected (a cycle
-    left by the imports stays allocated: start-up garbage only)."""
+    full (generation 2) collection of that heap stopped the simulator for 26 ms in a 12 s
+    run of the default loop, with it no full collection ran (doc/simulator.md, "Latency").
+    Objects made at start-up are then never collected (a cycle left by the imports stays
+    allocated: start-up garbage only)."""
     gc.freeze()
 
 
