@@ -21,6 +21,9 @@ warm-up, over a window of ``--window`` seconds:
   arrival);
 * estimates: rate and valid fraction of ``estimate/sinkage`` (validity flag in vector.z) and
   the estimator's own latency (estimate arrival - wheel arrival, same stamp);
+* latency per hop (:func:`hop_split`, its own table): p50/p90/p99 of the sensor age, the
+  estimator (the later of a stamp's two estimates), the controller and end to end over the
+  stamps answered, and the simulator's own wheel publication age from its /diagnostics;
 * CPU per node: Delta (utime + stime) of /proc/<pid>/stat over the window / window, in cores;
   resident memory: VmRSS (and peak VmHWM) from /proc/<pid>/status at the end.
 
@@ -59,6 +62,9 @@ NS = 1_000_000_000
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 DOMAIN_BASE = int(os.environ.get('BENCH_DOMAIN_BASE', '80'))
 LOG_DIR = os.path.join(REPO, 'build', 'bench_logs')
+#: Source tree the node processes import (PYTHONPATH): this one, or another checkout's for
+#: a before/after (bench/bench_latency_ab.py).
+NODE_TREE = [REPO]
 
 #: The 1 kHz loop: simulator timer and measurement streams at 1 ms.
 KHZ = {'update_period_s': 0.001, 'wheel_rate_hz': 1000.0, 'deflection_rate_hz': 1000.0,
@@ -90,7 +96,7 @@ def node_env(domain_id):
     else:
         env['OPENBLAS_NUM_THREADS'] = _OPENBLAS
     path = env.get('PYTHONPATH', '')
-    env['PYTHONPATH'] = REPO + (os.pathsep + path if path else '')
+    env['PYTHONPATH'] = NODE_TREE[0] + (os.pathsep + path if path else '')
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1')
     env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
@@ -172,6 +178,7 @@ class LoopPeer(BenchPeer):
         super().__init__('bench_loop_peer', domain_id, events=True)
         self.wheel, self.command, self.diag, self.estimate = [], [], [], []
         self.est_diag = []
+        self.hops = HopRecorder(self.node)
         for topic, callback in ((itf.WHEEL_SENSOR, self._on_wheel),
                                 (itf.PRESSURE_COMMAND, self._on_command),
                                 (itf.ESTIMATE_SINKAGE, self._on_estimate)):
@@ -208,6 +215,7 @@ class LoopPeer(BenchPeer):
         self.diag.clear()
         self.estimate.clear()
         self.est_diag.clear()
+        self.hops.clear()
 
 
 def percentiles(values, scale=1.0):
@@ -215,6 +223,86 @@ def percentiles(values, scale=1.0):
     if v.size == 0:
         return None, None
     return float(np.percentile(v, 50)), float(np.percentile(v, 99))
+
+
+class HopRecorder:
+    """The peer's record of ``estimate/deflection`` (arrival ns, stamp ns): with the wheel
+    and the sinkage estimate it gives the arrival of the second estimate of a stamp, the one
+    the controller answers (its ``deflection`` mode pairs the two). Also the simulator's own
+    measure of the sensor hop from /diagnostics: ``wheel_publish_age_mean_ms`` and ``_max_ms``
+    (a wheel sample handed to DDS minus its stamp, per diagnostics period; a tree without
+    them gives none), which the peer's scheduling does not enter."""
+
+    def __init__(self, node):
+        self.deflection = []
+        self.publish_age = []                      # (mean ms, max ms) per period
+        topic = itf.ESTIMATE_DEFLECTION
+        node.create_subscription(topic.type, topic.name, self._on_deflection, topic.qos,
+                                 raw=True)
+        topic, msg_type, qos = itf.DIAGNOSTICS
+        node.create_subscription(msg_type, topic, self._on_diag, qos)
+
+    def _on_deflection(self, data):
+        self.deflection.append((time.time_ns(), raw_stamp_ns(data)))
+
+    def _on_diag(self, msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get('wheel_publish_age_mean_ms', 'None') != 'None':
+                self.publish_age.append((float(values['wheel_publish_age_mean_ms']),
+                                         float(values['wheel_publish_age_max_ms'])))
+
+    def clear(self):
+        self.deflection.clear()
+        self.publish_age.clear()
+
+    def publish_age_row(self):
+        """{'sim_pub_age_mean_ms', 'sim_pub_age_max_ms'} over the periods recorded."""
+        if not self.publish_age:
+            return {}
+        ages = np.asarray(self.publish_age)
+        return {'sim_pub_age_mean_ms': float(ages[:, 0].mean()),
+                'sim_pub_age_max_ms': float(ages[:, 1].max())}
+
+
+#: The hops of the end-to-end latency, in order (:func:`hop_split`).
+HOPS = ('sensor', 'est', 'ctl', 'e2e')
+HOP_QUANTILES = (50, 90, 99)
+
+
+def hop_split(wheel, sinkage, deflection, command):
+    """p50/p90/p99 (ms) of each hop over the stamps the controller answered: ``sensor``
+    (wheel arrival at the peer - stamp: the simulator's tick lateness, its steps' compute and
+    the publications before the wheel sample, and DDS), ``est`` (arrival of the later of the
+    stamp's two estimates, sinkage and deflection, - wheel arrival), ``ctl`` (command arrival
+    - that estimate's arrival) and ``e2e`` (command arrival - stamp; the sum of the three).
+    ``wheel``, ``command``: (arrival, stamp) arrays, ``sinkage`` (arrival, stamp, valid),
+    ``deflection``: (arrival, stamp) pairs.
+    The median and p90 move less with the machine's load than p99: a change's gain shows in
+    them under load."""
+    out = {'hop_stamps': 0}
+    defl = {int(s): int(r) for r, s in deflection}
+    for r, s, *_ in sinkage:
+        if int(s) in defl:
+            defl[int(s)] = max(defl[int(s)], int(r))
+    wheel_at = {int(s): int(r) for r, s in wheel}
+    rows = [(wheel_at[s] - s, defl[s] - wheel_at[s], int(r) - defl[s], int(r) - s)
+            for r, s in ((int(r), int(s)) for r, s in command)
+            if s in wheel_at and s in defl]
+    if not rows:
+        return out
+    hops = np.asarray(rows, dtype=float) * 1e-6
+    out['hop_stamps'] = len(rows)
+    for j, name in enumerate(HOPS):
+        for q in HOP_QUANTILES:
+            out[f'{name}_q{q}_ms'] = float(np.percentile(hops[:, j], q))
+    return out
+
+
+HOP_COLUMNS = [('figure', 'configuration')] + [
+    (f'{name}_q{q}_ms', f'{name} p{q}') for name in HOPS for q in HOP_QUANTILES] + [
+    ('hop_stamps', 'stamps'), ('sim_pub_age_mean_ms', 'sim pub age mean'),
+    ('sim_pub_age_max_ms', 'max')]
 
 
 #: Soil of the loop (``--soil``; default: bringup's).
@@ -263,6 +351,8 @@ def measure_loop(label, executor, extra, domain_id, window_s):
     finally:
         peer_data = (list(peer.wheel), list(peer.command), list(peer.diag),
                      list(peer.estimate))
+        hop_data = list(peer.hops.deflection)
+        row.update(peer.hops.publish_age_row())
         est_diag = np.asarray(peer.est_diag, dtype=np.int64).reshape(-1, 2)
         peer.close()
         loop.stop()
@@ -311,6 +401,7 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         m = np.asarray(matched, dtype=np.int64)
         row['e2e_p50_ms'], row['e2e_p99_ms'] = percentiles(m[:, 0] - m[:, 1], 1e-6)
         row['loop_p50_ms'], row['loop_p99_ms'] = percentiles(m[:, 0] - m[:, 2], 1e-6)
+    row.update(hop_split(wheel, estimate, hop_data, command))
     return row
 
 
@@ -451,6 +542,7 @@ def main(argv=None):
         for r in rows:
             if 'error' in r:
                 print(f'  {r["figure"]}: ERROR {r["error"]}')
+        print(table(rows, HOP_COLUMNS, title='Latency per hop (ms; hop_split)'))
         return
     cost_rows = measure_costs(args.quick, args.tree)
     print(table(cost_rows, COST_COLUMNS, title='Estimator (and controller) CPU per 1 kHz stamp '
@@ -478,6 +570,8 @@ def main(argv=None):
     for r in rows + ping_rows:
         if 'error' in r:
             print(f'  {r["figure"]}: ERROR {r["error"]}')
+    print()
+    print(table(rows, HOP_COLUMNS, title='Latency per hop (ms; hop_split)'))
     print()
     print(table(ping_rows, PING_COLUMNS, title='Executor ping-pong (two processes, 1 kHz)'))
     path = write_result('ros_loop', rows, pingpong=ping_rows, costs=cost_rows,

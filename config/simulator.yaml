@@ -11,6 +11,7 @@ simulator:
     deaf_exit_s: 10.0                       # s
     internal_step_s: 0.001                  # s; read-only
     update_period_s: 0.005                  # s; read-only
+    publish_lead_s: 0.002                   # s
     real_time_factor: 1.0
     publish_clock: false                    # read-only
     paused: false
