@@ -48,6 +48,7 @@ import sys
 import time
 
 from .core.profiles import LOOP_SOIL, share_directories
+from .loop.deafness import EXIT_DEAF
 
 _PR_SET_PDEATHSIG = 1
 
@@ -269,7 +270,9 @@ class Supervisor:
                     'running; Ctrl-C stops them)')
                 continue
             self._due[name] = now + self.policy.delay_s
-            messages.append(f'{name} exited with {proc.returncode}; restarting it in '
+            why = ' (deaf: it received nothing from its peers)' if \
+                proc.returncode == EXIT_DEAF else ''
+            messages.append(f'{name} exited with {proc.returncode}{why}; restarting it in '
                             f'{self.policy.delay_s:g} s')
         for name, due in list(self._due.items()):
             if now >= due:

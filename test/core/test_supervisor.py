@@ -69,3 +69,12 @@ def test_deaths_older_than_the_window_are_forgotten():
     loop.die('controller')
     sup.poll(70.0)                              # two deaths within 60 s
     assert sup.given_up == ['controller']
+
+
+def test_a_deaf_exit_is_named_and_restarted_like_any_death():
+    loop = FakeLoop(['estimator'])
+    sup = Supervisor(loop, RestartPolicy(delay_s=1.0, max_deaths=5, window_s=60.0))
+    loop.die('estimator', 75)
+    assert sup.poll(0.0) == ['estimator exited with 75 (deaf: it received nothing from its '
+                             'peers); restarting it in 1 s']
+    assert sup.poll(1.0) == ['estimator restarted (restart 1)']
