@@ -77,6 +77,8 @@ COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
                ('front end around the filter (filter stubbed)', 'front-python', 0.0),
                ('node callbacks, every stamp published', 'node', 0.0),
                ('node callbacks, estimates at 200 Hz', 'node', 200.0),
+               ('filter paced at 1 kHz (sleeping between stamps)', 'filter-paced', 0.0),
+               ('node callbacks paced at 1 kHz, estimates at 200 Hz', 'node-paced', 200.0),
                ('node all-in over DDS, every stamp published', 'allin', 0.0),
                ('node all-in over DDS, estimates at 200 Hz', 'allin', 200.0),
                ('controller node callbacks (2 estimates, load, force)', 'controller', 0.0)]

@@ -17,11 +17,15 @@ controller node's callbacks per stamp: load, actuator force, an estimate pair an
 ``node`` (the EstimatorNode's
 subscription callbacks called directly with ready messages, publishing to a matched
 subscriber in another context; ``--rate``: its publish_rate_hz, when the tree has it; a raw
-subscription's callback gets the serialized message, as rclpy hands it). Not included:
-rclpy's executor (take, deserialise), measured all-in by the loop runs.
+subscription's callback gets the serialized message, as rclpy hands it), ``filter-paced`` and
+``node-paced`` (the same paced at 1 kHz: the thread sleeps until each stamp is due, as a node
+on a 1 kHz stream waits for its next message, and the callbacks find the caches as the
+machine left them; the thread's CPU per stamp, sleep excluded). Not included: rclpy's
+executor (take, deserialise), measured all-in by the loop runs.
 """
 
 import argparse
+from functools import partial
 import json
 import os
 import time
@@ -48,18 +52,28 @@ def stream(n, seed=0):
     return out
 
 
-def batches(step, samples, batch):
-    """Thread CPU time per stamp (us) of each batch of ``batch`` stamps."""
+#: The stamp period of the paced layers (s): a 1 kHz stream.
+PACE_S = 1e-3
+
+
+def batches(step, samples, batch, pace_s=0.0):
+    """Thread CPU time per stamp (us) of each batch of ``batch`` stamps (``pace_s``: one
+    stamp per pace_s of the monotonic clock, sleeping in between)."""
     means = []
+    start = time.monotonic()
     for b in range(len(samples) // batch):
         t0 = time.thread_time()
         for k in range(b * batch, (b + 1) * batch):
+            if pace_s:
+                delay = start + k * pace_s - time.monotonic()
+                if delay > 0.0:
+                    time.sleep(delay)
             step(k, samples[k])
         means.append((time.thread_time() - t0) / batch * 1e6)
     return means
 
 
-def filter_layer(samples, batch, _rate):
+def filter_layer(samples, batch, _rate, pace_s=0.0):
     from tyre_soil_ros.core.estimator import EstimatorConfig, SoilStiffnessEKF
     from tyre_soil_ros.core.profiles import load_profiles
     f = SoilStiffnessEKF(EstimatorConfig(soil=load_profiles()['paper_loose_sand']))
@@ -68,7 +82,7 @@ def filter_layer(samples, batch, _rate):
         f.predict(1e-3, s[2], 0.0)
         f.update('wheel', s[0])
         f.update('deflection', s[1])
-    return batches(step, samples, batch)
+    return batches(step, samples, batch, pace_s)
 
 
 def _front_end(changes):
@@ -165,7 +179,7 @@ def controller_layer(samples, batch, _rate):
     return out
 
 
-def node_layer(samples, batch, rate):
+def node_layer(samples, batch, rate, pace_s=0.0):
     import rclpy
     from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
@@ -216,7 +230,7 @@ def node_layer(samples, batch, rate):
         force(m[1])
         wheel(m[2])
         defl(m[3])
-    out = batches(step, samples, batch)
+    out = batches(step, samples, batch, pace_s)
     node.destroy_node()
     peer.destroy_node()
     rclpy.try_shutdown(context=ctx)
@@ -315,7 +329,9 @@ def allin_layer(samples, batch, rate):
 
 
 LAYERS = {'filter': filter_layer, 'front': front_layer, 'front-python': front_python_layer,
-          'node': node_layer, 'allin': allin_layer, 'controller': controller_layer}
+          'node': node_layer, 'allin': allin_layer, 'controller': controller_layer,
+          'filter-paced': partial(filter_layer, pace_s=PACE_S),
+          'node-paced': partial(node_layer, pace_s=PACE_S)}
 
 
 def main(argv=None):

@@ -67,18 +67,18 @@ class EstimatorNode(Node):
                                                  ('position', 'velocity', 'effort'))
         self._outputs = [(self._pub[name], self._cdr[name].pack) for name in (
             'sinkage', 'deflection', 'stiffness', 'state', 'innovation')]
-        front = self.front
         # The measurement-rate streams arrive serialized (raw): read from their bytes
-        # (conversions.cdr_*), half the cost of a built message (doc/benchmarks.md).
+        # (conversions.cdr_*), half the cost of a built message (doc/benchmarks.md). Every
+        # message goes to the front end's receive (handled at once or in a burst).
         for sensor, topic in (('wheel', itf.WHEEL_SENSOR),
                               ('deflection', itf.DEFLECTION_SENSOR)):
             itf.subscription(self, topic, partial(self._on_position, sensor), raw=True)
-        itf.subscription(self, itf.LOAD_SENSOR, partial(self._on_force_data, front.on_load),
+        itf.subscription(self, itf.LOAD_SENSOR, partial(self._on_force_data, 'load'),
                          raw=True)
         itf.subscription(self, itf.PRESSURE_SENSOR,
-                         lambda m: self._offer(front.on_pressure, conv.read_pressure, m))
-        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR, partial(
-            self._on_force_data, partial(front.on_force, 'actuator_force')), raw=True)
+                         lambda m: self._offer('pressure', conv.read_pressure, m))
+        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR,
+                         partial(self._on_force_data, 'actuator_force'), raw=True)
         # The command topic only while it is the force input: a subscriber there would make
         # the controller take the estimator for the plant (it waits for a matched one).
         self._command_sub = None
@@ -87,7 +87,7 @@ class EstimatorNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(v['diagnostics_period_s'], self.publish_diagnostics, clock=steady)
         # Silence watch (node clock, so it follows /clock under use_sim_time).
-        self.create_timer(0.02, lambda: self._publish(self.front.watch()))
+        self.create_timer(0.02, self._watch)
         self.get_logger().info(
             f'estimator: nominal profile {v["nominal_profile"]}, tyre {v["tyre"]}, gate '
             f'chi2 {v["gate_chi2"]:g}')
@@ -96,12 +96,13 @@ class EstimatorNode(Node):
     def _subscribe_command(self, wanted):
         if wanted and self._command_sub is None:
             self._command_sub = itf.subscription(self, itf.FORCE_COMMAND, lambda m: self._offer(
-                partial(self.front.on_force, 'force'), conv.read_force, m))
+                'force', conv.read_force, m))
         elif not wanted and self._command_sub is not None:
             self.destroy_subscription(self._command_sub)
             self._command_sub = None
 
     def _on_change(self, changed):
+        self._publish_all(self.front.flush())   # what came before the change, first
         if 'force_input' in changed:
             self._subscribe_command(changed['force_input'] == 'command')
         line = self.front.set(changed)
@@ -109,31 +110,35 @@ class EstimatorNode(Node):
             self.get_logger().info(line)
 
     def _on_reset(self, request, response):
+        self._publish_all(self.front.flush())
         self.get_logger().info(self.front.reset())
         response.success = True
         response.message = 're-initialising on the next wheel and deflection measurements'
         return response
 
     # -- inputs ---------------------------------------------------------------------------
-    @staticmethod
-    def _offer(handler, read, msg):
+    def _offer(self, topic, read, msg):
         """Hand a message's stamp and value to the front end (a malformed message as the
         reason of its conversion error)."""
         try:
             value, error = read(msg), None
         except conv.MessageError as exc:
             value, error = None, exc.reason
-        return handler(conv.stamp_to_ns(msg.header.stamp), value, error)
+        self._publish_all(self.front.receive(topic, conv.stamp_to_ns(msg.header.stamp),
+                                             value, error))
 
-    @staticmethod
-    def _on_force_data(handler, data):
-        """A WrenchStamped (serialized, or a message) to ``handler(stamp, force, error)``."""
+    def _on_force_data(self, topic, data):
+        """A WrenchStamped of ``topic`` ('load', 'actuator_force'; serialized, or a
+        message)."""
         if isinstance(data, bytes):
             fast = conv.cdr_force(data)
             if fast is not None:
-                return handler(fast[0], fast[1], None)
+                out = self.front.receive(topic, fast[0], fast[1])
+                if out:
+                    self._publish_all(out)
+                return
             data = conv.deserialize(data, itf.LOAD_SENSOR.type)
-        return EstimatorNode._offer(handler, conv.read_force, data)
+        self._offer(topic, conv.read_force, data)
 
     @staticmethod
     def _read_position(msg, names):
@@ -166,18 +171,31 @@ class EstimatorNode(Node):
             except conv.MessageError as exc:
                 value, error = None, exc.reason
         try:
-            self._publish(self.front.on_position(sensor, stamp, value, error))
-            bekker = self.front.take_bekker()
-            if bekker is not None:
-                stamp = conv.ns_to_stamp(bekker.stamp_ns)
-                self._pub['bekker_k'].publish(conv.make_scalar(
-                    stamp, self._frame, bekker.k, bekker.k_sigma, bekker.k_valid))
-                self._pub['bekker_n'].publish(conv.make_scalar(
-                    stamp, self._frame, bekker.n, bekker.n_sigma, bekker.n_identified))
+            self._publish_all(self.front.receive(sensor, stamp, value, error))
         finally:
-            self.front.callback_done(time.perf_counter() - start)
+            self.front.callback_done(time.perf_counter() - start, self.front.handled())
+
+    def _watch(self):
+        """The silence watch: what is queued, then a forecast while the sensors are
+        silent."""
+        self._publish_all(self.front.flush())
+        self._publish(self.front.watch())
 
     # -- outputs --------------------------------------------------------------------------
+    def _publish_all(self, outs):
+        """Publish the outputs of a burst (oldest first), then its Bekker estimates."""
+        for out in outs:
+            self._publish(out)
+        front = self.front
+        bekker = front.take_bekker()
+        while bekker is not None:
+            stamp = conv.ns_to_stamp(bekker.stamp_ns)
+            self._pub['bekker_k'].publish(conv.make_scalar(
+                stamp, self._frame, bekker.k, bekker.k_sigma, bekker.k_valid))
+            self._pub['bekker_n'].publish(conv.make_scalar(
+                stamp, self._frame, bekker.n, bekker.n_sigma, bekker.n_identified))
+            bekker = front.take_bekker()
+
     def _publish(self, out):
         """Publish the estimates of one stamp (an Output of the front end; None: nothing)."""
         if out is None:
@@ -202,6 +220,7 @@ class EstimatorNode(Node):
 
     def publish_diagnostics(self):
         """Publish /diagnostics; WARN the filter events since the last period."""
+        self._publish_all(self.front.flush())
         status = self.diagnostic_status()
         self._pub['diagnostics'].publish(conv.make_diagnostics(
             conv.ns_to_stamp(self.now_ns()), [status]))

@@ -50,8 +50,15 @@ RELIABLE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 #: measured at a load average of 8); memory: 100 small messages per topic.
 EVALUATION = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
-#: Sensor streams: best effort, keep last 5 (rclpy's qos_profile_sensor_data).
-SENSOR = qos_profile_sensor_data
+#: Sensor streams: best effort (as rclpy's qos_profile_sensor_data), keep last
+#: SENSOR_DEPTH. A reader's queue is overwritten while its node does not take for longer
+#: than depth / rate: with sensor_data's 5 at 1 kHz, a 5 ms stall lost samples (the
+#: estimator on the 1 kHz loop, two cores: 1-2 % of each stream on a quiet machine, gaps of
+#: 1-8 consecutive stamps on a busy one, none lost on the way; doc/estimator.md).
+SENSOR_DEPTH = 20
+SENSOR = QoSProfile(depth=SENSOR_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.BEST_EFFORT,
+                    durability=qos_profile_sensor_data.durability)
 
 # -- simulator -> estimator: sensors (noisy) -------------------------------------------------
 #: JointState, name ['wheel']: position = wheel vertical displacement Zw (m),

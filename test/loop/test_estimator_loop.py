@@ -7,19 +7,22 @@ measured actuator force of 0), seeded, and every sample arrives at the node-cloc
 stamp, as on the node under /clock.
 """
 
+from collections import Counter
 from dataclasses import replace
+from functools import partial
 import math
 
 import numpy as np
 import pytest
 
 from tyre_soil_ros.core import model
+from tyre_soil_ros.core.bekker_online import BekkerEstimate
 from tyre_soil_ros.core.estimator_model import AugmentedModel
 from tyre_soil_ros.core.plant import Plant, PlantConfig
 from tyre_soil_ros.core.profiles import load_library
 from tyre_soil_ros.core.soil import identify, IdentificationOptions
 from tyre_soil_ros.loop.estimator import (check_values, EstimatorFrontEnd, LOGGED_EVENTS,
-                                          stamp_problem)
+                                          MAX_QUEUED, stamp_problem)
 from tyre_soil_ros.schemas.estimator import SCHEMA
 
 NS = 1_000_000_000
@@ -764,3 +767,164 @@ def test_the_filter_models_the_plants_subsoil_damper(rig):
     last = stream.outputs[-1]
     assert last.stiffness_valid
     assert abs(last.estimate.stiffness_n_per_m / stream.plant.soil_stiffness() - 1.0) < 0.03
+
+
+# -- bursts: receive() queues, the outputs are those of handling each message at once -------
+def link_1khz(soil, seconds, seed=5):
+    """The messages of a 1 kHz stream (wheel, deflection, load, actuator force; pressure at
+    100 Hz) as a link delivers them, [(arrival ns, topic, stamp ns, value)], in arrival
+    order, with ('watch', arrival) every 20 ms and a parameter change and a reset: each
+    message 0.3 ms after its stamp; every 97th deflection 3.2 ms late (a re-run), every
+    53rd wheel lost, one non-finite wheel; the position sensors silent for 0.15 s from 1.2 s
+    (forecasts); every message 40 ms late from 1.6 s (a latency step); publish_rate_hz 100
+    from 1.0 s, a reset at 1.8 s."""
+    plant, rng = Plant(PlantConfig(soil=soil)), np.random.default_rng(seed)
+    r, events = rng.normal, []
+    for k in range(int(seconds * 1000)):
+        plant.step(1e-3, F_NOM, 0.0)
+        x, t = plant.x, T0_NS + (k + 1) * MS
+        lag = 300_000 + (40 * MS if t >= T0_NS + 1600 * MS else 0)
+        silent = T0_NS + 1200 * MS <= t < T0_NS + 1350 * MS
+        msgs = [('load', F_NOM + r(0, 50.0)), ('actuator_force', 0.0)]
+        if k % 10 == 0:
+            msgs.append(('pressure', 276e3 + r(0, 1e3)))
+        wheel = [x[0] + r(0, 5e-4), x[3] + r(0, 0.01)]
+        deflection = [x[0] - x[1] + r(0, 5e-4), x[3] - x[4] + r(0, 0.01)]
+        if not silent:
+            if k % 53:
+                msgs.append(('wheel', [math.nan, 0.0] if k == 700 else wheel))
+            msgs.append(('deflection', deflection))
+        for i, (topic, value) in enumerate(msgs):
+            late = 3_200_000 if topic == 'deflection' and k % 97 == 0 else 0
+            events.append((t + lag + late + i, topic, t, value))
+        if (k + 1) % 20 == 0:
+            events.append((t + 500_000, 'watch', None, None))
+    events.append((T0_NS + 1000 * MS + 600_000, 'set', None, {'publish_rate_hz': 100.0}))
+    events.append((T0_NS + 1800 * MS + 600_000, 'reset', None, None))
+    events.sort(key=lambda e: e[0])
+    return events
+
+
+def run_link(front, clock, events, bursts):
+    """Deliver the events: each message handled at once (``on_*``) or through
+    :meth:`EstimatorFrontEnd.receive`, the watch after a flush as the node does; returns
+    [(event index, what it gave out)] and the largest queue seen."""
+    given, largest = [], 0
+    handlers = {'load': front.on_load, 'pressure': front.on_pressure,
+                'actuator_force': partial(front.on_force, 'actuator_force'),
+                'wheel': partial(front.on_position, 'wheel'),
+                'deflection': partial(front.on_position, 'deflection')}
+    for i, (arrival, topic, stamp, value) in enumerate(events):
+        clock.t_ns = arrival
+        error = 'non_finite' if topic == 'wheel' and not math.isfinite(value[0]) else None
+        value = None if error else value
+        if topic == 'watch':
+            out = (front.flush() if bursts else []) + [front.watch()]
+        elif topic == 'set':
+            out = (front.flush() if bursts else []) + [front.set(value)]
+        elif topic == 'reset':
+            out = (front.flush() if bursts else []) + [front.reset()]
+        elif bursts:
+            out = front.receive(topic, stamp, value, error)
+        else:
+            out = [handlers[topic](stamp, value, error)]
+        largest = max(largest, front.queued)
+        bekker = front.take_bekker()
+        while bekker is not None:
+            out.append(bekker)
+            bekker = front.take_bekker()
+        given += [(i, o) for o in out if o is not None]
+    return given, largest
+
+
+def plain(thing):
+    """An output (or a Bekker estimate, a log line) as nested plain values, arrays as
+    their bytes: equal only if bit for bit the same."""
+    if isinstance(thing, np.ndarray):
+        return (thing.dtype.str, thing.shape, thing.tobytes())
+    if hasattr(thing, '__dataclass_fields__'):
+        return (type(thing).__name__,) + tuple(
+            plain(getattr(thing, f)) for f in thing.__dataclass_fields__)
+    if isinstance(thing, (tuple, list)):
+        return tuple(plain(v) for v in thing)
+    return thing
+
+
+def test_bursts_give_out_the_same_numbers_at_the_same_messages(profiles):
+    """The same link through receive() (queued, handled in bursts) and through the on_*
+    methods (each message at once): the same outputs, forecasts, Bekker estimates and
+    log lines, bit for bit, each given out by the same message (a due stamp's estimates are
+    not held back); the same counters; and the queue did hold messages (four stamps of the
+    four streams before a 200 Hz output)."""
+    events = link_1khz(profiles['dry_sand_lll'], 2.5)
+    runs = {}
+    for bursts in (False, True):
+        clock = Clock()
+        front = EstimatorFrontEnd(DEFAULTS, load_library(()), clock)
+        runs[bursts] = front, run_link(front, clock, events, bursts)
+    (at_once, (given_at_once, _)), (burst, (given, largest)) = runs[False], runs[True]
+
+    def split(pairs):
+        bekker = [(i, o) for i, o in pairs if isinstance(o, BekkerEstimate)]
+        return [(i, plain(o)) for i, o in pairs if not isinstance(o, BekkerEstimate)], bekker
+    (outputs, bekker), (outputs_at_once, bekker_at_once) = split(given), split(given_at_once)
+    assert outputs == outputs_at_once
+    kinds = Counter(type(o).__name__ for _, o in given)
+    assert kinds['Output'] > 300 and kinds['str'] == 1, kinds        # the reset's line
+    # A Bekker sample of a stamp not due for publication is taken in the burst: the same
+    # estimates, given out at most an output period (10 ms at 100 Hz) later.
+    assert [plain(o) for _, o in bekker] == [plain(o) for _, o in bekker_at_once]
+    assert len(bekker) >= 20
+    for (i, _), (j, _) in zip(bekker, bekker_at_once):
+        assert 0 <= events[i][0] - events[j][0] <= 11 * MS
+    assert at_once.late_measurements > 10 and at_once.predict_only_steps >= 2
+    assert at_once.rejections['wheel']['non_finite'] == 1
+    assert largest >= 16 and at_once.queued == 0
+    skip = ('callback_us_mean', 'callback_us_max', 'callback_us_p99')
+    a, b = at_once.status().values, burst.status().values
+    assert {k: v for k, v in a.items() if k not in skip} == \
+        {k: v for k, v in b.items() if k not in skip}
+    np.testing.assert_array_equal(at_once.filter.x, burst.filter.x)
+    np.testing.assert_array_equal(at_once.filter.P, burst.filter.P)
+
+
+def test_what_receive_holds_back_and_what_it_handles_at_once(profiles):
+    """At 200 Hz on a 1 kHz stream a position measurement waits unless its stamp or the next
+    is due: the queue holds the stamps between (14 messages at most) and each due stamp's
+    estimates come out of its own last measurement; with every stamp published
+    (publish_rate_hz 0) no position measurement waits; any message waits no longer than
+    MAX_QUEUED; a burst's callback time is recorded per measurement."""
+    soil = profiles['dry_sand_lll']
+    for rate, largest in ((200.0, 14), (0.0, 2)):
+        clock = Clock()
+        front = EstimatorFrontEnd(dict(DEFAULTS, publish_rate_hz=rate), load_library(()),
+                                  clock)
+        plant, r = Plant(PlantConfig(soil=soil)), np.random.default_rng(3).normal
+        seen, out = [], []
+        for k in range(100):
+            plant.step(1e-3, F_NOM, 0.0)
+            x, t = plant.x, T0_NS + (k + 1) * MS
+            clock.t_ns = t
+            for topic, value in (('wheel', [x[0] + r(0, 5e-4), x[3] + r(0, 0.01)]),
+                                 ('deflection', [x[0] - x[1] + r(0, 5e-4),
+                                                 x[3] - x[4] + r(0, 0.01)]),
+                                 ('load', F_NOM + r(0, 50.0)), ('actuator_force', 0.0)):
+                given = front.receive(topic, t, value)
+                out += [(topic, t, o.stamp_ns) for o in given]
+                seen.append(front.queued)
+        assert max(seen[40:]) == largest, rate
+        stamps = [o[2] for o in out]
+        assert len(out) == (20 if rate else 99) and set(np.diff(stamps)) == {
+            (5 if rate else 1) * MS}
+        assert all(topic == 'deflection' and t == stamp for topic, t, stamp in out)
+        front.flush()
+        assert front.handled() == 200 and front.handled() == 0 and front.queued == 0
+    t = front.filter_time_ns
+    for k in range(MAX_QUEUED - 1):
+        front.receive('load', t + MS, F_NOM)
+    assert front.queued == MAX_QUEUED - 1
+    assert front.receive('load', t + MS, F_NOM) == [] and front.queued == 0
+    n = len(front.callback_us)
+    front.callback_done(0.0048, 8)
+    front.callback_done(0.001, 0)                      # queued only: not recorded
+    assert list(front.callback_us)[n:] == [pytest.approx(600.0)] and front.overruns == 1

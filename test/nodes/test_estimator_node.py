@@ -165,6 +165,33 @@ def test_tracks_a_synthetic_sensor_stream(rig):
     assert values['valid'] == 'True' and float(values['callback_us_mean']) > 0.0
 
 
+def test_a_stall_as_long_as_the_sensor_queue_loses_no_measurement(rig):
+    """The node does not take while SENSOR_DEPTH samples of each stream arrive (a stall of
+    depth / rate: 20 ms at 1 kHz, 0.1 s here at 200 Hz): it then gets every one of them, in
+    order, and the filter takes them all (qos_profile_sensor_data's depth, 5, kept the last
+    5 and the estimator lost the rest: doc/estimator.md "Cost at sensor rate")."""
+    node, executor, peer, stream, got = rig()
+    feed(node, executor, peer, stream, 20)
+    front = node.front
+    before, updates = front.received['wheel'], front.filter.counters['updates']
+    n = itf.SENSOR_DEPTH
+    assert n >= 20 and itf.SENSOR.depth == n
+    for _ in range(n):
+        stream.sample()                 # published, not taken: the node does not spin
+    # Delivery is asynchronous; the wait is not what is asserted: with the queue as deep
+    # as the stall nothing can be overwritten however late it is taken.
+    peer.spin_for(0.5)
+    assert peer.spin_until(lambda: (executor.spin_once(timeout_sec=0.005) or True)
+                           and front.received['wheel'] >= before + n, 10.0)
+    peer.spin_for(0.2)
+    executor.spin_once(timeout_sec=0.05)
+    assert front.received['wheel'] == before + n
+    assert front.received['deflection'] == before + n
+    assert sum(front.rejections['wheel'].values()) == 0
+    assert front.filter.counters['updates'] == updates + 2 * n
+    assert front.filter_time_ns == stream.t_ns
+
+
 def test_bad_messages_are_rejected_counted_and_never_reach_an_output(rig):
     """Malformed messages reach the front end as their conversion's reason."""
     node, executor, peer, stream, got = rig()

@@ -22,6 +22,18 @@ the forecast time); they are flagged invalid once the silence exceeds ``invalid_
 Each measurement-based output carries its age (node clock minus stamp); a consumer sees it as
 its clock minus the header stamp.
 
+Bursts: :meth:`EstimatorFrontEnd.receive` takes every input message with the node clock's time
+of its arrival and handles it at once when it may be needed now (a position measurement whose
+stamp, or the next one, is due for publication, or any before the first estimates), else
+queues it; the queue is handled in arrival order, each message with its own arrival time, at
+the next message handled at once, before a forecast, the diagnostics, a parameter change or
+a reset, and when it holds ``MAX_QUEUED`` messages. The outputs are the same numbers as
+handling each message on arrival (test/loop/test_estimator_loop.py compares them bit for
+bit); only the work moves: on a 1 kHz stream with estimates at 200 Hz, the filter runs about
+four stamps in one go, where each wake-up for a single one found the caches cold (the cost per
+stamp of the same callbacks paced at 1 kHz is twice the back-to-back one: doc/estimator.md
+"Cost at sensor rate").
+
 Rejections are counted per input topic and reason (``rejections``; the reasons of the stamp
 check are ``zero_stamp``, ``future_stamp``, ``stale_stamp``; then the message's own, e.g.
 ``non_finite``, ``wrong_names``; ``out_of_range``, ``out_of_order`` (the inputs),
@@ -30,6 +42,7 @@ check are ``zero_stamp``, ``future_stamp``, ``stale_stamp``; then the message's 
 
 from collections import Counter, deque
 from dataclasses import dataclass
+from functools import partial
 import math
 
 from ..core.errors import ParameterError, ProfileError
@@ -53,6 +66,11 @@ INPUT_HISTORY = 4096
 LIFT_OFF_MIN_LOAD = 0.1
 #: Filter update results counted as rejections of the measurement's topic.
 FILTER_REJECTIONS = ('gated', 'non_finite', 'impossible', 'wrong_length')
+#: Messages queued at most before they are handled (EstimatorFrontEnd.receive): 16 stamps
+#: of the four 1 kHz streams, a burst of 16 ms [assumption: a bound on the queue's age
+#: well below sensor_timeout_s, 0.1 s; with the default 200 Hz estimates the queue holds
+#: four stamps].
+MAX_QUEUED = 64
 
 
 def check_values(values, library):
@@ -145,6 +163,17 @@ class EstimatorFrontEnd:
         self.decimated = 0
         self.airborne_measurements = 0
         self._now = clock()         # the node clock at the message being handled
+        #: Messages not yet handled: (topic, stamp_ns, value, error, arrival time), and the
+        #: outputs and Bekker estimates of those handled but not yet returned.
+        self._queue = []
+        self._ready = []
+        self._bekker_ready = []
+        self._handled = 0           # position measurements handled since callback_done
+        self._handlers = {'wheel': partial(self._on_position_at, 'wheel'),
+                          'deflection': partial(self._on_position_at, 'deflection'),
+                          'load': self._on_load_at, 'pressure': self._on_pressure_at,
+                          'actuator_force': partial(self._on_force_at, 'actuator_force'),
+                          'force': partial(self._on_force_at, 'force')}
         self._stamp_limits()
         #: The steady-sinkage Bekker fit (core/bekker_online.py) and why samples were not
         #: taken; the filter's model changes and resets it has seen (a new soil).
@@ -169,7 +198,9 @@ class EstimatorFrontEnd:
 
     # -- parameters -----------------------------------------------------------------------
     def set(self, changed):
-        """Apply accepted parameter changes; return a log line if the filter restarts."""
+        """Apply accepted parameter changes; return a log line if the filter restarts.
+        (The messages received before the change are handled first.)"""
+        self._drain()
         self.values.update(changed)
         v = self.values
         if 'force_input' in changed and v['force_input'] != 'command':
@@ -200,12 +231,72 @@ class EstimatorFrontEnd:
         self._force_timeout_ns = v['force_timeout_s'] * NS
 
     # -- inputs ---------------------------------------------------------------------------
-    def _accept(self, topic, stamp_ns, error):
-        """Count the message; False (and a rejection) for a bad stamp or a malformed message
-        (``error``: its reason key)."""
+    def receive(self, topic, stamp_ns, value, error=None):
+        """A message of the input ``topic`` (one of INPUT_TOPICS) stamped ``stamp_ns`` with
+        its value (a position measurement's z, a force or load in N, a pressure in Pa; None
+        and ``error`` its reason key when malformed), received now: handled at once or
+        queued for the next burst (module doc). Returns the outputs to publish, oldest
+        first (a list, often empty); :meth:`take_bekker` has the Bekker estimates."""
+        queue = self._queue
+        queue.append((topic, stamp_ns, value, error, self._clock()))
+        if len(queue) >= MAX_QUEUED or (
+                topic in POSITION_SENSORS and not self._may_wait(stamp_ns)):
+            return self.flush()
+        return []
+
+    def _may_wait(self, t):
+        """A position measurement stamped t may wait for a burst: estimates are published
+        at publish_rate_hz, and neither t nor the next stamp is due (the rule of
+        :meth:`_output_if_complete`, so a due stamp's estimates go out as it completes)."""
+        rate = self.values['publish_rate_hz']
+        period = self.period_s
+        if rate <= 0.0 or period is None or self._out_stamp is None or \
+                self.filter_time_ns is None:
+            return False
+        return t + period * NS - self._out_stamp < (1.0 / rate - 0.5 * period) * NS
+
+    def flush(self):
+        """Handle every queued message; return the outputs to publish (oldest first)."""
+        self._drain()
+        out, self._ready = self._ready, []
+        return out
+
+    def _drain(self):
+        """Handle the queued messages in arrival order, each at its arrival time; keep
+        their outputs and Bekker estimates for :meth:`flush` and :meth:`take_bekker`."""
+        queue = self._queue
+        if not queue:
+            return
+        self._queue = []
+        handlers, ready, bekker = self._handlers, self._ready, self.bekker
+        for topic, stamp_ns, value, error, now in queue:
+            out = handlers[topic](stamp_ns, value, error, now)
+            if out is not None:
+                ready.append(out)
+            if topic in POSITION_SENSORS:
+                # Each new Bekker estimate as it was after its measurement.
+                b = bekker.take()
+                if b is not None:
+                    self._bekker_ready.append(b)
+
+    @property
+    def queued(self):
+        """The messages queued for the next burst."""
+        return len(self._queue)
+
+    def handled(self):
+        """The position measurements handled by :meth:`receive` since the last call."""
+        n, self._handled = self._handled, 0
+        return n
+
+    def _accept(self, topic, stamp_ns, error, now=None):
+        """Count the message (received at node-clock time ``now``; None: now); False (and
+        a rejection) for a bad stamp or a malformed message (``error``: its reason key)."""
         self.received[topic] += 1
         # One clock reading per message (the node clock costs microseconds a call).
-        now = self._now = self._clock()
+        if now is None:
+            now = self._clock()
+        self._now = now
         if error is None and stamp_ns and stamp_ns - now <= self._max_future_ns and \
                 now - stamp_ns <= self._max_age_ns:
             return True             # the common case of stamp_problem's rules, inline
@@ -215,9 +306,14 @@ class EstimatorFrontEnd:
             return False
         return True
 
-    def on_load(self, stamp_ns, load_n, error=None):
-        """A measured wheel load (N) stamped ``stamp_ns``."""
-        if not self._accept('load', stamp_ns, error):
+    def on_load(self, stamp_ns, load_n, error=None, now=None):
+        """A measured wheel load (N) stamped ``stamp_ns`` (received at ``now``: None, now).
+        Handled at once, as are the other ``on_*`` (:meth:`receive` queues)."""
+        self._drain()
+        self._on_load_at(stamp_ns, load_n, error, now)
+
+    def _on_load_at(self, stamp_ns, load_n, error, now):
+        if not self._accept('load', stamp_ns, error, now):
             return
         if not -1e5 <= load_n <= 1e6:      # a noisy reading of a small load may be negative
             self.rejections['load']['out_of_range'] += 1
@@ -232,10 +328,14 @@ class EstimatorFrontEnd:
         nominal load without any)."""
         return self._loads.at(t_ns, self.values['nominal_load_n'])
 
-    def on_force(self, topic, stamp_ns, force_n, error=None):
+    def on_force(self, topic, stamp_ns, force_n, error=None, now=None):
         """An actuator force (N): measured (topic ``'actuator_force'``) or the command
         (``'force'``)."""
-        if not self._accept(topic, stamp_ns, error):
+        self._drain()
+        self._on_force_at(topic, stamp_ns, force_n, error, now)
+
+    def _on_force_at(self, topic, stamp_ns, force_n, error, now):
+        if not self._accept(topic, stamp_ns, error, now):
             return
         if abs(force_n) > 1e6:
             self.rejections[topic]['out_of_range'] += 1
@@ -261,9 +361,13 @@ class EstimatorFrontEnd:
             return 0.0
         return history.at(t_ns)
 
-    def on_pressure(self, stamp_ns, pressure_pa, error=None):
+    def on_pressure(self, stamp_ns, pressure_pa, error=None, now=None):
         """A measured tyre pressure (Pa): low-passed, then Kt, Ct follow it (0.5 kPa steps)."""
-        if not self._accept('pressure', stamp_ns, error):
+        self._drain()
+        self._on_pressure_at(stamp_ns, pressure_pa, error, now)
+
+    def _on_pressure_at(self, stamp_ns, pressure_pa, error, now):
+        if not self._accept('pressure', stamp_ns, error, now):
             return
         kpa = pressure_pa / 1e3
         tyre = self.filter.config.tyre
@@ -288,11 +392,16 @@ class EstimatorFrontEnd:
             self.applied_pressure_kpa = self.pressure_kpa
 
     # -- position measurements ------------------------------------------------------------
-    def on_position(self, sensor, stamp_ns, z, error=None):
+    def on_position(self, sensor, stamp_ns, z, error=None, now=None):
         """A ``sensor`` ('wheel', 'deflection') measurement z = [position (m), (velocity,
         m/s)]; returns the :class:`Output` to publish once every live sensor has reported
-        this stamp, else None."""
-        if not self._accept(sensor, stamp_ns, error):
+        this stamp, else None (the outputs of queued messages it handles first: flush)."""
+        self._drain()
+        return self._on_position_at(sensor, stamp_ns, z, error, now)
+
+    def _on_position_at(self, sensor, stamp_ns, z, error, now):
+        self._handled += 1
+        if not self._accept(sensor, stamp_ns, error, now):
             return None
         t = stamp_ns
         if self.filter_time_ns is None:
@@ -442,11 +551,15 @@ class EstimatorFrontEnd:
             self._age_max_ns = max(self._age_max_ns, out.age_ns)
         return out
 
-    def callback_done(self, elapsed_s):
-        """Record how long a position callback took (s); one longer than half the
-        measurement period is an overrun (two position callbacks per period)."""
-        self.callback_us.append(elapsed_s * 1e6)
-        if self.period_s is not None and elapsed_s > self.period_s / 2:
+    def callback_done(self, elapsed_s, measurements=1):
+        """Record how long a position callback took (s) per position measurement it
+        handled (a burst handles several, a queued one none: not recorded); longer than half
+        the measurement period is an overrun (two position measurements per period)."""
+        if measurements <= 0:
+            return
+        per = elapsed_s / measurements
+        self.callback_us.append(per * 1e6)
+        if self.period_s is not None and per > self.period_s / 2:
             self.overruns += 1
 
     def _sample_bekker(self, t):
@@ -497,6 +610,7 @@ class EstimatorFrontEnd:
         """Predict-only while both position sensors are silent beyond ``sensor_timeout_s``:
         a forecast of the filter to the node clock's time, the filter itself staying at its
         last measurement; returns the :class:`Output` to publish or None."""
+        self._drain()
         if self.filter_time_ns is None:
             return None
         silence = self.silence_ns()
@@ -563,7 +677,9 @@ class EstimatorFrontEnd:
 
     def take_bekker(self):
         """The Bekker estimate (core.bekker_online.BekkerEstimate) after a new steady sample,
-        once; else None."""
+        once (oldest first after a burst); else None."""
+        if self._bekker_ready:
+            return self._bekker_ready.pop(0)
         return self.bekker.take()
 
     def _restart(self, why):
@@ -582,12 +698,14 @@ class EstimatorFrontEnd:
     def reset(self):
         """The reset service: re-initialise on the next wheel and deflection measurements;
         returns the log line."""
+        self._drain()
         self.filter.reset(reason='service')
         return self._restart('reset service')
 
     def status(self, parameters=None):
         """The diagnostics (:class:`Status`); ``parameters`` are the node's parameter
         counters (``parameter_rejections``, ``last_parameter_rejection``) to include."""
+        self._drain()
         f = self.filter
         e = f.estimate()
         problems = []
