@@ -889,13 +889,14 @@ def test_bursts_give_out_the_same_numbers_at_the_same_messages(profiles):
 
 
 def test_what_receive_holds_back_and_what_it_handles_at_once(profiles):
-    """At 200 Hz on a 1 kHz stream a position measurement waits unless its stamp or the next
-    is due: the queue holds the stamps between (14 messages at most) and each due stamp's
-    estimates come out of its own last measurement; with every stamp published
-    (publish_rate_hz 0) no position measurement waits; any message waits no longer than
-    MAX_QUEUED; a burst's callback time is recorded per measurement."""
+    """At 200 Hz on a 1 kHz stream a position measurement waits unless it is the last of a
+    stamp that is due or precedes the due one: the queue holds the stamps between (15
+    messages at most) and each due stamp's estimates come out of its own last measurement;
+    with every stamp published (publish_rate_hz 0) the wheel waits for its stamp's
+    deflection (3 at most: a load, a force and the wheel); no message waits once MAX_QUEUED
+    are queued; a burst's callback time is recorded per measurement."""
     soil = profiles['dry_sand_lll']
-    for rate, largest in ((200.0, 14), (0.0, 2)):
+    for rate, largest in ((200.0, 15), (0.0, 3)):
         clock = Clock()
         front = EstimatorFrontEnd(dict(DEFAULTS, publish_rate_hz=rate), load_library(()),
                                   clock)

@@ -23,16 +23,17 @@ Each measurement-based output carries its age (node clock minus stamp); a consum
 its clock minus the header stamp.
 
 Bursts: :meth:`EstimatorFrontEnd.receive` takes every input message with the node clock's time
-of its arrival and handles it at once when it may be needed now (a position measurement whose
-stamp, or the next one, is due for publication, or any before the first estimates), else
-queues it; the queue is handled in arrival order, each message with its own arrival time, at
-the next message handled at once, before a forecast, the diagnostics, a parameter change or
-a reset, and when it holds ``MAX_QUEUED`` messages. The outputs are the same numbers as
-handling each message on arrival (test/loop/test_estimator_loop.py compares them bit for
-bit); only the work moves: on a 1 kHz stream with estimates at 200 Hz, the filter runs about
-four stamps in one go, where each wake-up for a single one found the caches cold (the cost per
-stamp of the same callbacks paced at 1 kHz is twice the back-to-back one: doc/estimator.md
-"Cost at sensor rate").
+of its arrival and handles it at once when it may be needed now (the last position
+measurement of a stamp, counting the queued ones, when that stamp or the next one is due for
+publication; any before the filter is initialised), else queues it. The queue is handled in
+arrival order, each message at its own arrival time, by the next message handled at once,
+before a forecast, the diagnostics, a parameter change or a reset, and when it holds
+``MAX_QUEUED`` messages. The outputs are the same numbers as handling each message on
+arrival, given out by the same message (test/loop/test_estimator_loop.py compares them bit
+for bit); only the work moves: on a 1 kHz stream with estimates at 200 Hz the filter runs
+four stamps in one go and the due one in a second, where a wake-up for each measurement
+found the caches cold (the same callbacks paced at 1 kHz cost about twice as much per stamp
+as back to back: doc/estimator.md, "Keeping up").
 
 Rejections are counted per input topic and reason (``rejections``; the reasons of the stamp
 check are ``zero_stamp``, ``future_stamp``, ``stale_stamp``; then the message's own, e.g.
@@ -169,6 +170,7 @@ class EstimatorFrontEnd:
         self._ready = []
         self._bekker_ready = []
         self._handled = 0           # position measurements handled since callback_done
+        self._latest = {}           # position sensor -> newest stamp received (queued or not)
         self._handlers = {'wheel': partial(self._on_position_at, 'wheel'),
                           'deflection': partial(self._on_position_at, 'deflection'),
                           'load': self._on_load_at, 'pressure': self._on_pressure_at,
@@ -238,22 +240,38 @@ class EstimatorFrontEnd:
         queued for the next burst (module doc). Returns the outputs to publish, oldest
         first (a list, often empty); :meth:`take_bekker` has the Bekker estimates."""
         queue = self._queue
-        queue.append((topic, stamp_ns, value, error, self._clock()))
-        if len(queue) >= MAX_QUEUED or (
-                topic in POSITION_SENSORS and not self._may_wait(stamp_ns)):
+        now = self._clock()
+        queue.append((topic, stamp_ns, value, error, now))
+        if topic in POSITION_SENSORS:
+            latest = self._latest
+            if latest.get(topic, stamp_ns) <= stamp_ns:
+                latest[topic] = stamp_ns
+            if not self._may_wait(topic, stamp_ns, now):
+                return self.flush()
+        if len(queue) >= MAX_QUEUED:
             return self.flush()
         return []
 
-    def _may_wait(self, t):
-        """A position measurement stamped t may wait for a burst: estimates are published
-        at publish_rate_hz, and neither t nor the next stamp is due (the rule of
-        :meth:`_output_if_complete`, so a due stamp's estimates go out as it completes)."""
-        rate = self.values['publish_rate_hz']
+    def _may_wait(self, sensor, t, now):
+        """A ``sensor`` measurement stamped t, received at ``now``, may wait for a burst:
+        neither t nor the next stamp is due for publication (the rule of
+        :meth:`_output_if_complete`), or one is but another live position sensor has not
+        yet sent stamp t (the stamp's estimates come out of its last measurement, as when
+        each is handled at once). Only when the work is done depends on it, not what."""
         period = self.period_s
-        if rate <= 0.0 or period is None or self._out_stamp is None or \
-                self.filter_time_ns is None:
+        if period is None or self.filter_time_ns is None:
             return False
-        return t + period * NS - self._out_stamp < (1.0 / rate - 0.5 * period) * NS
+        rate = self.values['publish_rate_hz']
+        if rate > 0.0 and self._out_stamp is not None and (
+                t + period * NS - self._out_stamp < (1.0 / rate - 0.5 * period) * NS):
+            return True
+        timeout = self._sensor_timeout_ns
+        for other in POSITION_SENSORS:
+            if other != sensor and self._latest.get(other, t - 1) < t:
+                rx = self._rx_ns.get(other)
+                if rx is not None and now - rx <= timeout:
+                    return True
+        return False
 
     def flush(self):
         """Handle every queued message; return the outputs to publish (oldest first)."""
@@ -692,6 +710,7 @@ class EstimatorFrontEnd:
         self._settle_until_ns = None
         self.filter.hold_parameters = False
         self._out_stamp = self._forecast_ns = None
+        self._latest = {}
         self.resets += 1
         return f'estimator re-initialised: {why}'
 
