@@ -51,6 +51,7 @@ import json  # noqa: E402
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 
 from tyre_soil_ros import interfaces as itf  # noqa: E402
 from tyre_soil_ros.bringup import Loop, loop_commands  # noqa: E402
@@ -174,11 +175,13 @@ class LoopPeer(BenchPeer):
         super().__init__('bench_loop_peer', domain_id, events=True)
         self.wheel, self.command, self.diag, self.estimate = [], [], [], []
         self.est_diag = []
-        for topic, callback in ((itf.WHEEL_SENSOR, self._on_wheel),
-                                (itf.PRESSURE_COMMAND, self._on_command),
-                                (itf.ESTIMATE_SINKAGE, self._on_estimate)):
-            self.node.create_subscription(topic.type, topic.name, callback, topic.qos,
-                                          raw=True)
+        # The wheel stream with rclpy's sensor-data queue (5), not the nodes' deeper one: an
+        # observer that falls behind must drop samples, not time their arrival late.
+        for topic, callback, qos in (
+                (itf.WHEEL_SENSOR, self._on_wheel, qos_profile_sensor_data),
+                (itf.PRESSURE_COMMAND, self._on_command, itf.PRESSURE_COMMAND.qos),
+                (itf.ESTIMATE_SINKAGE, self._on_estimate, itf.ESTIMATE_SINKAGE.qos)):
+            self.node.create_subscription(topic.type, topic.name, callback, qos, raw=True)
         topic, msg_type, qos = itf.DIAGNOSTICS
         self.node.create_subscription(msg_type, topic, self._on_diag, qos)
 
