@@ -303,7 +303,7 @@ class EstimatorFrontEnd:
         return len(self._queue)
 
     def handled(self):
-        """The position measurements handled by :meth:`receive` since the last call."""
+        """The position measurements handled (at once or in a burst) since the last call."""
         n, self._handled = self._handled, 0
         return n
 
