@@ -67,16 +67,17 @@ LOG_DIR = os.path.join(REPO, 'build', 'bench_logs')
 #: a before/after (bench/bench_latency_ab.py).
 NODE_TREE = [REPO]
 
-#: The 1 kHz loop: simulator timer and measurement streams at 1 ms.
+#: The 1 kHz loop: simulator timer and measurement streams at 1 ms; the estimator's sensor
+#: queues of 20 (sensor_queue_depth: a 20 ms stall).
 KHZ = {'update_period_s': 0.001, 'wheel_rate_hz': 1000.0, 'deflection_rate_hz': 1000.0,
-       'load_rate_hz': 1000.0}
+       'load_rate_hz': 1000.0, 'estimator': {'sensor_queue_depth': 20}}
 #: In between: 2 ms timer, measurement streams at 500 Hz.
 HZ500 = {'update_period_s': 0.002, 'wheel_rate_hz': 500.0, 'deflection_rate_hz': 500.0,
          'load_rate_hz': 500.0}
 #: The 1 kHz loop with the estimates of every stamp published (the estimator's
 #: publish_rate_hz 0; its default publishes them at 200 Hz, every measurement still updating
 #: the filter): key 'estimator' holds that node's extra parameters.
-KHZ_EVERY = dict(KHZ, estimator={'publish_rate_hz': 0.0})
+KHZ_EVERY = dict(KHZ, estimator={'sensor_queue_depth': 20, 'publish_rate_hz': 0.0})
 #: Estimator cost per stamp by layer, in-process (bench/estimator_cost.py): (label, layer,
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),

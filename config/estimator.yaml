@@ -9,6 +9,7 @@ estimator:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
     deaf_exit_s: 10.0                       # s
+    sensor_queue_depth: 5                   # read-only
     nominal_profile: 'paper_loose_sand'
     soil_profile_file: ''                   # read-only
     tyre: 'feda'                            # feda | hmmwv; read-only

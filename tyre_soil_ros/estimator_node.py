@@ -70,15 +70,17 @@ class EstimatorNode(Node):
         # The measurement-rate streams arrive serialized (raw): read from their bytes
         # (conversions.cdr_*), half the cost of a built message (doc/benchmarks.md). Every
         # message goes to the front end's receive (handled at once or in a burst).
-        for sensor, topic in (('wheel', itf.WHEEL_SENSOR),
-                              ('deflection', itf.DEFLECTION_SENSOR)):
+        qos = itf.sensor_qos(v['sensor_queue_depth'])
+        wheel, deflection, load, pressure, force = (topic._replace(qos=qos) for topic in (
+            itf.WHEEL_SENSOR, itf.DEFLECTION_SENSOR, itf.LOAD_SENSOR, itf.PRESSURE_SENSOR,
+            itf.ACTUATOR_FORCE_SENSOR))
+        for sensor, topic in (('wheel', wheel), ('deflection', deflection)):
             itf.subscription(self, topic, partial(self._on_position, sensor), raw=True)
-        itf.subscription(self, itf.LOAD_SENSOR, partial(self._on_force_data, 'load'),
+        itf.subscription(self, load, partial(self._on_force_data, 'load'), raw=True)
+        itf.subscription(self, pressure, lambda m: self._offer('pressure', conv.read_pressure,
+                                                               m))
+        itf.subscription(self, force, partial(self._on_force_data, 'actuator_force'),
                          raw=True)
-        itf.subscription(self, itf.PRESSURE_SENSOR,
-                         lambda m: self._offer('pressure', conv.read_pressure, m))
-        itf.subscription(self, itf.ACTUATOR_FORCE_SENSOR,
-                         partial(self._on_force_data, 'actuator_force'), raw=True)
         # The command topic only while it is the force input: a subscriber there would make
         # the controller take the estimator for the plant (it waits for a matched one).
         self._command_sub = None

@@ -50,18 +50,23 @@ RELIABLE = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
 #: measured at a load average of 8); memory: 100 small messages per topic.
 EVALUATION = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
-#: Sensor streams: best effort (as rclpy's qos_profile_sensor_data), keep last
-#: SENSOR_DEPTH. A reader's queue is overwritten while its node does not take for longer
-#: than depth / rate: with sensor_data's 5 at 1 kHz, a 5 ms stall lost samples (the
-#: estimator on the 1 kHz loop, two cores: 1-2 % of each stream on a quiet machine, gaps of
-#: 1-8 consecutive stamps at load 3.5, none lost on the way; doc/estimator.md). 20 covers a
-#: 20 ms stall at 1 kHz (0.1 s at 200 Hz); the price: a node starved for longer takes up to
-#: depth / rate of backlog late (measured: the default loop's estimates p99 84-133 ms at
-#: load 11-12 against 17-29 ms with 5).
-SENSOR_DEPTH = 20
-SENSOR = QoSProfile(depth=SENSOR_DEPTH, history=HistoryPolicy.KEEP_LAST,
-                    reliability=ReliabilityPolicy.BEST_EFFORT,
-                    durability=qos_profile_sensor_data.durability)
+#: Sensor streams: best effort, keep last 5 (rclpy's qos_profile_sensor_data).
+SENSOR = qos_profile_sensor_data
+
+
+def sensor_qos(depth):
+    """The sensor streams' QoS keeping ``depth`` samples (the estimator's
+    ``sensor_queue_depth``). A reader's queue is overwritten while its node does not take for
+    longer than depth / rate: with 5 at 1 kHz, a 5 ms stall lost samples (the estimator on the
+    1 kHz loop, two cores: 1-2 % of each stream on a quiet machine, gaps of 1-8 consecutive
+    stamps at load 3.5, none lost on the way; doc/estimator.md); 20 covers a 20 ms stall at
+    1 kHz. The price: a node starved for longer takes up to depth / rate of backlog late
+    (at 200 Hz with 20: the default loop's estimates p99 84-133 ms at load 11-12 against
+    17-29 ms with 5)."""
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=qos_profile_sensor_data.durability)
+
 
 # -- simulator -> estimator: sensors (noisy) -------------------------------------------------
 #: JointState, name ['wheel']: position = wheel vertical displacement Zw (m),

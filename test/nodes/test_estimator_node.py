@@ -166,16 +166,16 @@ def test_tracks_a_synthetic_sensor_stream(rig):
 
 
 def test_a_stall_as_long_as_the_sensor_queue_loses_no_measurement(rig):
-    """The node does not take while SENSOR_DEPTH samples of each stream arrive (a stall of
-    depth / rate: 20 ms at 1 kHz, 0.1 s here at 200 Hz): it then gets every one of them, in
-    order, and the filter takes them all (qos_profile_sensor_data's depth, 5, kept the last
-    5 and the estimator lost the rest: doc/estimator.md "Cost at sensor rate")."""
-    node, executor, peer, stream, got = rig()
+    """With sensor_queue_depth 20 the node does not take while 20 samples of each stream
+    arrive (a stall of depth / rate: 20 ms at 1 kHz, 0.1 s here at 200 Hz): it then gets every
+    one of them, in order, and the filter takes them all (with the default 5, rclpy's
+    sensor-data depth, it kept the last 5 and lost the rest: doc/estimator.md "Keeping
+    up")."""
+    node, executor, peer, stream, got = rig(sensor_queue_depth=20)
     feed(node, executor, peer, stream, 20)
     front = node.front
     before, updates = front.received['wheel'], front.filter.counters['updates']
-    n = itf.SENSOR_DEPTH
-    assert n >= 20 and itf.SENSOR.depth == n
+    n = 20
     for _ in range(n):
         stream.sample()                 # published, not taken: the node does not spin
     # Delivery is asynchronous; the wait is not what is asserted: with the queue as deep

@@ -22,6 +22,11 @@ _CONFIG = {f.name: f.default for f in fields(EstimatorConfig)}
 SCHEMA = [
     EXECUTOR_PARAM,
     DEAF_EXIT_PARAM,
+    Param('sensor_queue_depth', 5, 'Samples each sensor subscription keeps (best effort, '
+          'keep last): a stall of depth / rate loses none. 5 is rclpy\'s sensor-data depth '
+          '(25 ms at 200 Hz); 20 for 1 kHz sensors (a 20 ms stall), at the price of up to '
+          'depth / rate of backlog taken late when the node is starved', '', 1, 1000,
+          read_only=True),
     # -- priors and structure -------------------------------------------------------------
     Param('nominal_profile', NODE_SOIL, 'Soil profile whose identification gives '
           'the priors Ms, Mss (ratio), Cs, the compliance split and the initial stiffness; '
