@@ -157,7 +157,8 @@ def restarts(mode, domain_id, args, rows):
     after = args.after if mode == 'exit' else 0.0
     try:
         read_events(pub, time.time() + 60.0, 'PUB')
-        threading.Thread(target=lambda: [None for _ in pub.stdout], daemon=True).start()
+        # The publisher's output is read (and dropped) so that its pipe never fills.
+        threading.Thread(target=pub.stdout.read, daemon=True).start()
         for i in range(args.restarts):
             t0 = time.time()
             exits = 0

@@ -6,15 +6,16 @@ long as it runs: its readers are matched (discovery works) but no sample arrives
 on the ROS graph's own topic (``ros_discovery_info``), so the ROS graph of that process never
 lists the publishers its readers are matched with. Measured with
 ``bench/bench_restart_hearing.py`` (doc/robustness.md, "A restarted node that hears
-nothing"): about 1-3 % of restarts at a load average of 4-11 on two cores; a new subscription
-in the same process does not cure it, the next restart of the process does.
+nothing"): about 45 of 1 900 restarts at load averages of 3-11 on two cores in one hour, none
+of 1 100 at similar loads in the next; a new subscription in the same process does not cure
+it, the next start of the process did after 27 of 28 deaf ones.
 
 :class:`DeafWatch` tells when a node is in that state: a subscribed topic whose readers have
 matched publishers that the ROS graph does not list, continuously for ``after_s`` seconds.
-A running process whose graph is fed lists a publisher within a second of matching it, even
-on a loaded machine, and a publisher that is merely quiet stays listed, so neither is taken
-for deafness. The node then exits with :data:`EXIT_DEAF` for its supervisor (bringup, or the
-launch file's respawn) to start it again.
+A running process whose graph is fed lists a publisher 1-4 ms after matching it (the
+largest lag in 1 100 restarts on a loaded machine), and a publisher that is merely quiet
+stays listed, so neither is taken for deafness. The node then exits with :data:`EXIT_DEAF`
+for its supervisor (bringup, or the launch file's respawn) to start it again.
 """
 
 #: Exit status of a deaf node: EX_TEMPFAIL of BSD's sysexits.h ("temporary failure ... the

@@ -17,8 +17,8 @@ EXECUTOR_PARAM = Param('executor', 'events', 'Executor that spins the node: even
 
 #: The loop's nodes exit when they receive nothing from their peers (node_main,
 #: loop.deafness: a DDS defect after restarts). 10 s: a fed process lists a matched
-#: publisher in its ROS graph within a second (bench/bench_restart_hearing.py); the state,
-#: once in, lasts, so waiting longer only delays the cure (the next start).
+#: publisher in its ROS graph 1-4 ms after matching it (bench/bench_restart_hearing.py);
+#: the state, once in, lasts, so waiting longer only delays the cure (the next start).
 DEAF_EXIT_PARAM = Param('deaf_exit_s', 10.0,
                         'Seconds a subscribed topic may stay matched with publishers the ROS '
                         'graph does not list (the process receives no data from its peers, a '
