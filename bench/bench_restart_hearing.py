@@ -37,6 +37,8 @@ from common import REPO, table, write_result  # noqa: E402
 
 DOMAIN_BASE = int(os.environ.get('BENCH_DOMAIN_BASE', '80')) + 40
 TOPIC = 'probe'
+LOOP_PROFILE = os.path.join(REPO, 'config', 'fastdds_profile.xml')
+UDP_PROFILE = os.path.join(REPO, 'config', 'fastdds_udp_profile.xml')
 #: Events whose last occurrence is kept (the rest: their first).
 LAST_EVENTS = ('ALIVE',)
 
@@ -142,10 +144,29 @@ def stop_sub(sub):
     sub.stdout.close()
 
 
-def restarts(mode, domain_id, args, rows):
-    """Run one mode's restarts; append its row to ``rows``."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+def transport_env(transport):
+    """The DDS settings of a ``--transports`` choice (see the module's docstring)."""
+    if transport == 'udp':
+        return dict(ROS_AUTOMATIC_DISCOVERY_RANGE='SYSTEM_DEFAULT',
+                    FASTRTPS_DEFAULT_PROFILES_FILE=UDP_PROFILE)
+    return dict(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                FASTRTPS_DEFAULT_PROFILES_FILE=os.environ.get(
+                    'FASTRTPS_DEFAULT_PROFILES_FILE') or LOOP_PROFILE)
+
+
+def shm_mappings(pid):
+    """How many of the process's memory mappings are Fast DDS shared-memory files
+    (/dev/shm/fastrtps_*): > 0 when it uses the shared-memory transport; None if unread."""
+    try:
+        with open(f'/proc/{pid}/maps', encoding='utf-8') as stream:
+            return sum('/dev/shm/fastrtps_' in line for line in stream)
+    except OSError:
+        return None
+
+
+def restarts(mode, transport, domain_id, args, rows):
+    """Run one mode's restarts over ``transport``; append its row to ``rows``."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **transport_env(transport),
                PYTHONPATH=REPO + os.pathsep + os.environ.get('PYTHONPATH', ''))
     me = os.path.abspath(__file__)
     rng = random.Random(domain_id)
@@ -153,13 +174,18 @@ def restarts(mode, domain_id, args, rows):
                            env=env, stdout=subprocess.PIPE, text=True)
     counts = dict(heard=0, heard_after_exit=0, deaf=0, unmatched=0, exits=0,
                   deaf_listed=0)
-    times, graph_lags = [], []
+    times, graph_lags, shm = [], [], []
     after = args.after if mode == 'exit' else 0.0
+    done = 0
+    stop_at = time.time() + args.duration if args.duration else float('inf')
     try:
         read_events(pub, time.time() + 60.0, 'PUB')
         # The publisher's output is read (and dropped) so that its pipe never fills.
         threading.Thread(target=pub.stdout.read, daemon=True).start()
         for i in range(args.restarts):
+            if time.time() >= stop_at:
+                break
+            done += 1
             t0 = time.time()
             exits = 0
             while True:
@@ -173,6 +199,7 @@ def restarts(mode, domain_id, args, rows):
                     stop_sub(sub)
                     continue
                 break
+            shm.append(shm_mappings(sub.pid))
             counts['exits'] += exits
             if 'DATA' in seen:
                 times.append(seen['DATA'] - t0)
@@ -185,8 +212,8 @@ def restarts(mode, domain_id, args, rows):
                 counts['deaf_listed'] += kind == 'deaf' and 'IN_GRAPH' in seen
                 order = sorted(seen.items(), key=lambda item: item[1])
                 events = ', '.join(f'{k} {v - t0:.2f} s' for k, v in order)
-                print(f'{mode} restart {i}: {kind} after {exits} exits ({events})',
-                      file=sys.stderr, flush=True)
+                print(f'{mode}/{transport} domain {domain_id} restart {i}: {kind} after '
+                      f'{exits} exits ({events})', file=sys.stderr, flush=True)
                 if args.backtrace:
                     trace = subprocess.run(['gdb', '-p', str(sub.pid), '-batch', '-ex',
                                             'thread apply all bt'], capture_output=True,
@@ -204,14 +231,21 @@ def restarts(mode, domain_id, args, rows):
 
     def q(p):
         return times[min(len(times) - 1, int(p * len(times)))] if times else float('nan')
-    rows.append(dict(mode=mode, domain_id=domain_id, restarts=args.restarts, **counts,
+    read = [n for n in shm if n is not None]
+    rows.append(dict(mode=mode, transport=transport, domain_id=domain_id,
+                     restarts=done, **counts,
                      first_message_p50_s=q(0.5), first_message_p95_s=q(0.95),
                      first_message_max_s=times[-1] if times else float('nan'),
                      graph_lag_max_s=max(graph_lags) if graph_lags else float('nan'),
+                     shm_maps_min=min(read) if read else None,
+                     shm_maps_max=max(read) if read else None,
+                     shm_maps_read=len(read), rate_hz=args.rate,
                      after_s=after, wait_s=args.wait))
 
 
-COLUMNS = [('mode', 'mode'), ('restarts', 'restarts'), ('heard', 'heard'),
+COLUMNS = [('mode', 'mode'), ('transport', 'transport'), ('shm_maps_min', 'shm maps min'),
+           ('shm_maps_max', 'max'), ('domain_id', 'domain'), ('restarts', 'restarts'),
+           ('heard', 'heard'),
            ('heard_after_exit', 'heard after deaf exits'), ('exits', 'deaf exits'),
            ('deaf', 'matched, deaf'), ('deaf_listed', 'of them listed'),
            ('unmatched', 'unmatched'), ('first_message_p50_s', 'first msg p50 s'),
@@ -230,6 +264,14 @@ def main(argv=None):
     parser.add_argument('--rate', type=float, default=200.0, help='publication rate (Hz)')
     parser.add_argument('--modes', nargs='+', default=['plain', 'exit'],
                         choices=('plain', 'exit'))
+    parser.add_argument('--transports', nargs='+', default=['localhost'],
+                        choices=('localhost', 'udp'), help='every mode runs over each')
+    parser.add_argument('--duration', type=float, default=0.0,
+                        help='seconds after which no restart begins (0: --restarts decides)')
+    parser.add_argument('--copies', type=int, default=1,
+                        help='runs of every mode and transport at the same time')
+    parser.add_argument('--result', default='restart_hearing',
+                        help='name of the bench/results/<name>.json written')
     parser.add_argument('--backtrace', metavar='DIR', help='write gdb backtraces of the '
                         "threads of every subscriber that heard nothing to DIR")
     args = parser.parse_args(argv)
@@ -238,20 +280,27 @@ def main(argv=None):
     if args.role == 'sub':
         return role_sub(args.after)
     rows = []
-    threads = [threading.Thread(target=restarts, args=(mode, DOMAIN_BASE + k, args, rows))
-               for k, mode in enumerate(args.modes)]
+    t_start = time.time()
+    started = time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime(t_start))
+    runs = [(mode, transport) for _ in range(args.copies) for mode in args.modes
+            for transport in args.transports]
+    threads = [threading.Thread(target=restarts, args=(mode, transport, DOMAIN_BASE + k, args,
+                                                       rows))
+               for k, (mode, transport) in enumerate(runs)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    rows.sort(key=lambda r: args.modes.index(r['mode']))
+    rows.sort(key=lambda r: (args.modes.index(r['mode']), args.transports.index(r['transport']),
+                             r['domain_id']))
     load = os.getloadavg()
     print(table(rows, COLUMNS, title=f'Restarted subscriber, first message within {args.wait:g} s '
                 f'(load {load[0]:.1f} at the end, {load[2]:.1f} over 15 min)'))
-    path = write_result('restart_hearing', rows, columns=COLUMNS, load_avg=list(load),
-                        transports=os.environ.get('FASTDDS_BUILTIN_TRANSPORTS', 'default'),
-                        profile=os.path.basename(
-                            os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', '')) or 'none')
+    path = write_result(args.result, rows, columns=COLUMNS, load_avg=list(load),
+                        started_utc=started, duration_s=time.time() - t_start,
+                        command=' '.join(['bench/bench_restart_hearing.py'] + sys.argv[1:]),
+                        transports={t: {k: os.path.basename(v) for k, v in
+                                        transport_env(t).items()} for t in args.transports})
     print(f'wrote {path}')
 
 
