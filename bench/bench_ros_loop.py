@@ -93,7 +93,11 @@ COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
 
 
 def node_env(domain_id):
-    """Environment of the node processes: source tree first, private domain, UDP only."""
+    """Environment of the node processes: source tree first, private domain, localhost
+    discovery. Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps gives every
+    participant shared memory and UDPv4 on loopback (it sets the transports itself, so
+    ``FASTDDS_BUILTIN_TRANSPORTS`` has no effect: a node's /proc/PID/maps lists
+    /dev/shm/fastrtps_* either way), the transports the product runs."""
     env = dict(os.environ)
     if _OPENBLAS is None:
         env.pop('OPENBLAS_NUM_THREADS', None)   # the nodes choose for themselves
@@ -102,7 +106,7 @@ def node_env(domain_id):
     path = env.get('PYTHONPATH', '')
     env['PYTHONPATH'] = NODE_TREE[0] + (os.pathsep + path if path else '')
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1')
+               PYTHONUNBUFFERED='1')
     env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
     return env
 

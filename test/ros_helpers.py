@@ -71,10 +71,12 @@ def config_file(name):
 
 
 def ros_env(domain_id, **extra):
-    """Environment for a node process on ``domain_id`` (localhost discovery, UDP only)."""
+    """Environment for a node process on ``domain_id``: localhost discovery, whose
+    transports rmw_fastrtps sets itself (shared memory and UDPv4 on loopback; it ignores
+    ``FASTDDS_BUILTIN_TRANSPORTS`` then), the product's."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONUNBUFFERED='1',
+               PYTHONUNBUFFERED='1',
                RCUTILS_LOGGING_BUFFERED_STREAM='0')
     env.setdefault('ROS_LOG_DIR', os.path.join(os.getcwd(), 'build', 'ros_log'))
     env.update({k: str(v) for k, v in extra.items()})

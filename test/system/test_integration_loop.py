@@ -339,7 +339,8 @@ def test_two_machines_over_veth_close_the_loop(two_machines, tmp_path):
     """Simulator on machine A; estimator and controller on machine B; a probe on A sees B's
     commands answer A's measurements (discovery across the veth pair, UDP only)."""
     a, b = two_machines
-    env = ros_env(7, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+    # Subnet discovery leaves the transports to Fast DDS, so UDPv4 only is honoured here.
+    env = ros_env(7, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET', FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
     commands = loop_commands(soil='paper_loose_sand', plant='paper', actuation='force',
                              scenario='constant')
     procs = {'simulator': ['ip', 'netns', 'exec', a, *commands['simulator']]}
