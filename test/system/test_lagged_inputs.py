@@ -93,10 +93,16 @@ ESTIMATE_TIMEOUT_S, WATCHDOG_PERIOD_S, PRESSURE_MAX_AGE_S = 0.2, 0.05, 0.6
 LAG_S = 0.3
 
 
+def status_age_ms(status):
+    """The age of the last estimate the controller answered (ms) in one of its statuses, 0
+    before one."""
+    value = status.get('estimate_age_ms')
+    return 0.0 if value in (None, 'None') else float(value)
+
+
 def age_ms(diag):
     """The age of the last estimate the controller answered (ms), 0 before one."""
-    value = diag.get('controller', 'estimate_age_ms')
-    return 0.0 if value in (None, 'None') else float(value)
+    return status_age_ms(diag.latest.get('controller', {}))
 
 
 def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domain_id,
@@ -127,12 +133,17 @@ def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domai
             n0 = len(w.state)
             peer.spin_for(4.0)
             n1 = len(w.state)
-            # A status of the loop controlling: a stall longer than the timeout on a loaded
-            # machine gives a brief hold, rightly (seen, a status taken in one), so the next
-            # statuses are read until one is closed (the 90 % below checks the 4 s).
+            # A status of the loop controlling on the lagged estimates: a stall longer than
+            # the timeout on a loaded machine gives a brief hold, rightly (seen, a status
+            # taken in one), and a sensor link stalled for longer than the estimator's
+            # sensor_timeout_s gives forecasts stamped now, answered fresh (seen once at load
+            # 9: an age of 1.7 ms), so the next statuses are read until one is closed on a
+            # lagged estimate (the 90 % below checks the 4 s).
             deadline = time.monotonic() + REACT_TIMEOUT_S
             during = w.diag.fresh(peer, 'controller')
-            while during.get('safe_state') != 'False' and time.monotonic() < deadline:
+            while not (during.get('safe_state') == 'False'
+                       and status_age_ms(during) >= 0.8e3 * LAG_S) \
+                    and time.monotonic() < deadline:
                 during = w.diag.fresh(peer, 'controller')
             alive_or_fail(peer, loop, lambda: True, 0.0, 'nodes alive')
             kill9(loop, 'estimator')
