@@ -1,24 +1,38 @@
 """Does a subscriber killed and started again hear its running publisher? (doc/robustness.md)
 
-    python bench/bench_restart_hearing.py [--restarts N] [--wait S] [--modes plain exit]
+    python bench/bench_restart_hearing.py [--restarts N | --duration S] [--wait S]
+        [--modes plain exit] [--transports localhost udp] [--copies K] [--rate HZ] [--freeze S]
 
 One publisher process (``JointState`` on ``probe`` at ``--rate`` Hz, best effort, the
 sensor QoS of the package's streams) runs throughout; a subscriber process is started,
 given ``--wait`` seconds from its start to receive a first message, then killed with SIGKILL
-after a random 0-0.5 s, and started again after a random 0-0.3 s, ``--restarts`` times. It
-prints when its reader is matched (MATCHED), when its ROS graph lists the publisher
-(IN_GRAPH) and its first message (DATA). Mode ``plain``: nothing more. Mode ``exit``: the
-package's deafness exit watches it (``node_main.watch_deafness``, ``deaf_exit_s`` =
-``--after``) and a subscriber that exits deaf is started again at once, as a supervisor
-would. The modes run at the same time, each on its own ROS_DOMAIN_ID (BENCH_DOMAIN_BASE,
-default 80, + 40 + k), so they share the machine's load. Each restart is one of: heard (a
-message within ``--wait``), heard after deaf exits, matched and deaf (matched, no message;
-"of them listed": those whose graph did list the publisher, which the exit cannot see), or
-unmatched. "graph lag max": the longest time from matched to listed among heard restarts
-(the margin of ``deaf_exit_s``). Prints a table and writes bench/results/restart_hearing.json.
-The processes use the environment's DDS settings (FASTRTPS_DEFAULT_PROFILES_FILE =
-config/fastdds_profile.xml for the loop's; FASTDDS_BUILTIN_TRANSPORTS=UDPv4 for UDP only).
-A loaded machine makes deaf restarts likelier: run a CPU hog beside it to see them.
+after a random 0-0.5 s (first stopped with SIGSTOP for ``--freeze`` s, if given: it then
+stops reading while the publisher sends to it), and started again after a random 0-0.3 s,
+``--restarts`` times (or until ``--duration`` s have passed). It prints when its reader is
+matched (MATCHED), when its ROS graph lists the publisher (IN_GRAPH) and its first message
+(DATA). Mode ``plain``: nothing more. Mode ``exit``: the package's deafness exit watches it
+(``node_main.watch_deafness``, ``deaf_exit_s`` = ``--after``) and a subscriber that exits
+deaf is started again at once, as a supervisor would.
+
+Transports (``--transports``; every mode runs over each): ``localhost`` =
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` with the loop's profile
+(config/fastdds_profile.xml, or the environment's FASTRTPS_DEFAULT_PROFILES_FILE): rmw_fastrtps
+then gives every participant shared memory + UDPv4 itself, whatever the profile or
+FASTDDS_BUILTIN_TRANSPORTS say. ``udp`` = ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` with
+config/fastdds_udp_profile.xml: UDPv4 on 127.0.0.1 only, no shared memory (what bringup gives
+the loop's nodes under localhost discovery). Each restarted subscriber's /proc/PID/maps is read
+before it is killed and its /dev/shm/fastrtps_* mappings counted: the row's "shm maps" min/max
+proves which transport ran (0 = none). The runs (mode x transport x ``--copies``) go at the
+same time, each on its own ROS_DOMAIN_ID (BENCH_DOMAIN_BASE, default 80, + 40 + k, k < 10),
+so they share the machine's load.
+
+Each restart is one of: heard (a message within ``--wait``), heard after deaf exits, matched
+and deaf (matched, no message; "of them listed": those whose graph did list the publisher,
+which the exit cannot see), or unmatched. "graph lag max": the longest time from matched to
+listed among heard restarts (the margin of ``deaf_exit_s``). Every deaf or unmatched restart is
+printed to stderr. Prints a table and writes bench/results/<--result>.json (default
+restart_hearing) with the command, start time and duration. A loaded machine makes deaf
+restarts likelier: run a CPU hog beside it to see them.
 """
 
 import argparse
@@ -135,6 +149,16 @@ def start_sub(me, env, after):
                             env=env, stdout=subprocess.PIPE, text=True, start_new_session=True)
 
 
+def freeze(sub, seconds):
+    """SIGSTOP the subscriber for ``seconds`` (it stops reading; the publisher goes on
+    sending to it) before it is killed."""
+    try:
+        os.killpg(sub.pid, signal.SIGSTOP)
+    except ProcessLookupError:
+        return
+    time.sleep(seconds)
+
+
 def stop_sub(sub):
     try:
         os.killpg(sub.pid, signal.SIGKILL)
@@ -222,6 +246,8 @@ def restarts(mode, transport, domain_id, args, rows):
                     with open(path, 'w', encoding='utf-8') as stream:
                         stream.write(trace.stdout + trace.stderr)
             time.sleep(rng.uniform(0.0, 0.5))
+            if args.freeze > 0:
+                freeze(sub, args.freeze)
             stop_sub(sub)
             time.sleep(rng.uniform(0.0, 0.3))
     finally:
@@ -239,7 +265,7 @@ def restarts(mode, transport, domain_id, args, rows):
                      graph_lag_max_s=max(graph_lags) if graph_lags else float('nan'),
                      shm_maps_min=min(read) if read else None,
                      shm_maps_max=max(read) if read else None,
-                     shm_maps_read=len(read), rate_hz=args.rate,
+                     shm_maps_read=len(read), rate_hz=args.rate, freeze_s=args.freeze,
                      after_s=after, wait_s=args.wait))
 
 
@@ -268,6 +294,8 @@ def main(argv=None):
                         choices=('localhost', 'udp'), help='every mode runs over each')
     parser.add_argument('--duration', type=float, default=0.0,
                         help='seconds after which no restart begins (0: --restarts decides)')
+    parser.add_argument('--freeze', type=float, default=0.0,
+                        help='seconds a subscriber is stopped (SIGSTOP) before it is killed')
     parser.add_argument('--copies', type=int, default=1,
                         help='runs of every mode and transport at the same time')
     parser.add_argument('--result', default='restart_hearing',
