@@ -19,12 +19,12 @@ Transports (``--transports``; every mode runs over each): ``localhost`` =
 (config/fastdds_profile.xml, or the environment's FASTRTPS_DEFAULT_PROFILES_FILE): rmw_fastrtps
 then gives every participant shared memory + UDPv4 itself, whatever the profile or
 FASTDDS_BUILTIN_TRANSPORTS say. ``udp`` = ``ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT`` with
-config/fastdds_udp_profile.xml: UDPv4 on 127.0.0.1 only, no shared memory (what bringup gives
-the loop's nodes under localhost discovery). Each restarted subscriber's /proc/PID/maps is read
-before it is killed and its /dev/shm/fastrtps_* mappings counted: the row's "shm maps" min/max
-proves which transport ran (0 = none). The runs (mode x transport x ``--copies``) go at the
-same time, each on its own ROS_DOMAIN_ID (BENCH_DOMAIN_BASE, default 80, + 40 + k, k < 10),
-so they share the machine's load.
+config/fastdds_udp_profile.xml: UDPv4 on 127.0.0.1 only, no shared memory (rmw_fastrtps
+leaves the transports to the profile under SYSTEM_DEFAULT). Each restarted subscriber's
+/proc/PID/maps is read before it is killed and its /dev/shm/fastrtps_* mappings counted: the
+row's "shm maps" min/max proves which transport ran (0 = none). The runs (mode x transport x
+``--copies``) go at the same time, each on its own ROS_DOMAIN_ID (BENCH_DOMAIN_BASE, default
+80, + 40 + k, k < 10), so they share the machine's load.
 
 Each restart is one of: heard (a message within ``--wait``), heard after deaf exits, matched
 and deaf (matched, no message; "of them listed": those whose graph did list the publisher,
