@@ -95,9 +95,9 @@ COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
 def node_env(domain_id):
     """Environment of the node processes: source tree first, private domain, localhost
     discovery. Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps gives every
-    participant shared memory and UDPv4 on loopback (it sets the transports itself, so
-    ``FASTDDS_BUILTIN_TRANSPORTS`` has no effect: a node's /proc/PID/maps lists
-    /dev/shm/fastrtps_* either way), the transports the product runs."""
+    participant shared memory and UDPv4, discovery by unicast to 127.0.0.1 (it sets the
+    transports itself, so ``FASTDDS_BUILTIN_TRANSPORTS`` has no effect: a node's
+    /proc/PID/maps lists /dev/shm/fastrtps_* either way), the transports the product runs."""
     env = dict(os.environ)
     if _OPENBLAS is None:
         env.pop('OPENBLAS_NUM_THREADS', None)   # the nodes choose for themselves

@@ -50,7 +50,7 @@ def env_for(domain_id):
     env = dict(os.environ)
     env.setdefault('PYTHONPATH', REPO)
     env.setdefault('ROS_LOG_DIR', os.path.join(REPO, 'build', 'ros_log'))
-    # Localhost discovery: shared memory and UDPv4 on loopback (bench_ros_loop.node_env).
+    # Localhost discovery: shared memory and UDPv4 (bench_ros_loop.node_env).
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     return env

@@ -72,8 +72,8 @@ def config_file(name):
 
 def ros_env(domain_id, **extra):
     """Environment for a node process on ``domain_id``: localhost discovery, whose
-    transports rmw_fastrtps sets itself (shared memory and UDPv4 on loopback; it ignores
-    ``FASTDDS_BUILTIN_TRANSPORTS`` then), the product's."""
+    transports rmw_fastrtps sets itself (shared memory and UDPv4, discovery by unicast to
+    127.0.0.1; it ignores ``FASTDDS_BUILTIN_TRANSPORTS`` then), the product's."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1',
