@@ -240,6 +240,16 @@ def _parameters(peer, node, names, timeout_s):
     return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
 
 
+#: The node name rclpy's graph gives an endpoint whose participant's node list has not come.
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
+
+def publisher_nodes(peer, topic):
+    """(namespace, name) of each publisher of ``topic`` in the peer's graph."""
+    return [(i.node_namespace, i.node_name)
+            for i in peer.node.get_publishers_info_by_topic(topic)]
+
+
 def test_bringup_vehicle_takes_every_process_params_file_and_one_process_publishes_clock(
         domain_id, tmp_path):
     from ros_helpers import START_TIMEOUT_S
@@ -281,11 +291,14 @@ def test_bringup_vehicle_takes_every_process_params_file_and_one_process_publish
                 'max_deflection_ratio', 'preview_margin_s', 'preview'], 30.0) == {
                 'max_deflection_ratio': 0.3, 'preview_margin_s': 7.5, 'preview': True}
             # One /clock: the vehicle simulator's, none of its four wheels' (their other
-            # publishers are discovered above, from the same participant).
-            assert peer.spin_until(lambda: peer.node.count_publishers('/clock'), 30.0)
-            clocks = peer.node.get_publishers_info_by_topic('/clock')
-            assert [(i.node_namespace, i.node_name) for i in clocks] == [
-                ('/', 'vehicle_simulator')], clocks
+            # publishers are discovered above, from the same participant). The graph names
+            # an endpoint's node once that participant's node list (ros_discovery_info) has
+            # arrived too, which can come after the endpoint (seen under a CPU hog:
+            # '_NODE_NAME_UNKNOWN_'), so the peer waits until every /clock publisher is named.
+            assert peer.spin_until(lambda: publisher_nodes(peer, '/clock') and all(
+                name != UNKNOWN_NODE for _, name in publisher_nodes(peer, '/clock')), 30.0), \
+                publisher_nodes(peer, '/clock')
+            assert publisher_nodes(peer, '/clock') == [('/', 'vehicle_simulator')]
         finally:
             proc.stop()
 
