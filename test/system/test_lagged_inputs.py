@@ -102,7 +102,7 @@ def status_age_ms(status):
 
 def age_ms(diag):
     """The age of the last estimate the controller answered (ms), 0 before one."""
-    return status_age_ms(diag.latest.get('controller', {}))
+    return status_age_ms({'estimate_age_ms': diag.get('controller', 'estimate_age_ms')})
 
 
 def test_the_pressure_loop_keeps_controlling_through_a_lagging_sensor_link(domain_id,

@@ -244,10 +244,13 @@ def _parameters(peer, node, names, timeout_s):
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
 
 
-def publisher_nodes(peer, topic):
-    """(namespace, name) of each publisher of ``topic`` in the peer's graph."""
-    return [(i.node_namespace, i.node_name)
-            for i in peer.node.get_publishers_info_by_topic(topic)]
+def named_publishers(peer, topic):
+    """(namespace, name) of each publisher of ``topic`` in the peer's graph; [] while one of
+    them is not yet named (an endpoint can be discovered before its participant's node list,
+    ros_discovery_info)."""
+    nodes = [(i.node_namespace, i.node_name)
+             for i in peer.node.get_publishers_info_by_topic(topic)]
+    return [] if any(name == UNKNOWN_NODE for _, name in nodes) else nodes
 
 
 def test_bringup_vehicle_takes_every_process_params_file_and_one_process_publishes_clock(
@@ -291,14 +294,11 @@ def test_bringup_vehicle_takes_every_process_params_file_and_one_process_publish
                 'max_deflection_ratio', 'preview_margin_s', 'preview'], 30.0) == {
                 'max_deflection_ratio': 0.3, 'preview_margin_s': 7.5, 'preview': True}
             # One /clock: the vehicle simulator's, none of its four wheels' (their other
-            # publishers are discovered above, from the same participant). The graph names
-            # an endpoint's node once that participant's node list (ros_discovery_info) has
-            # arrived too, which can come after the endpoint (seen under a CPU hog:
-            # '_NODE_NAME_UNKNOWN_'), so the peer waits until every /clock publisher is named.
-            assert peer.spin_until(lambda: publisher_nodes(peer, '/clock') and all(
-                name != UNKNOWN_NODE for _, name in publisher_nodes(peer, '/clock')), 30.0), \
-                publisher_nodes(peer, '/clock')
-            assert publisher_nodes(peer, '/clock') == [('/', 'vehicle_simulator')]
+            # publishers are discovered above, from the same participant), once the graph
+            # names every /clock publisher (seen unnamed for a while under a CPU hog).
+            assert peer.spin_until(lambda: named_publishers(peer, '/clock'), 30.0), \
+                peer.node.get_publishers_info_by_topic('/clock')
+            assert named_publishers(peer, '/clock') == [('/', 'vehicle_simulator')]
         finally:
             proc.stop()
 
