@@ -58,6 +58,7 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 
 from tyre_soil_ros import interfaces as itf  # noqa: E402
 from tyre_soil_ros.bringup import Loop, loop_commands  # noqa: E402
+from tyre_soil_ros.node_main import set_fifo  # noqa: E402
 
 NS = 1_000_000_000
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -78,6 +79,10 @@ HZ500 = {'update_period_s': 0.002, 'wheel_rate_hz': 500.0, 'deflection_rate_hz':
 #: publish_rate_hz 0; its default publishes them at 200 Hz, every measurement still updating
 #: the filter): key 'estimator' holds that node's extra parameters.
 KHZ_EVERY = dict(KHZ, estimator={'sensor_queue_depth': 20, 'publish_rate_hz': 0.0})
+#: Key 'realtime_priority': every node's parameter, and the observer's threads under
+#: SCHED_FIFO at the same priority (an observer at normal priority, preempted by the
+#: nodes, would time their messages late).
+REALTIME = {'realtime_priority': 20}
 #: Estimator cost per stamp by layer, in-process (bench/estimator_cost.py): (label, layer,
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
@@ -322,13 +327,26 @@ SOIL = ['paper_dense_sand']   # the bringup default
 def loop_commands_for(executor, extra):
     extra = dict(extra)
     estimator = extra.pop('estimator', {})
+    every = ({'realtime_priority': extra.pop('realtime_priority')}
+             if 'realtime_priority' in extra else {})
     cmds = loop_commands(soil=SOIL[0], plant='pressure', actuation='pressure',
-                         scenario='step', extra={'simulator': extra, 'estimator': estimator})
+                         scenario='step', extra={'simulator': {**extra, **every},
+                                                 'estimator': {**estimator, **every},
+                                                 'controller': every})
     if executor == 'main':
         return cmds
     runner = os.path.join(BENCH_DIR, 'run_node.py')
     return {name: [sys.executable, runner, name, executor, *cmd[1:]]
             for name, cmd in cmds.items()}
+
+
+def normal_scheduling():
+    """Every thread of this process back to SCHED_OTHER (after a run under SCHED_FIFO)."""
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
 
 
 def measure_loop(label, executor, extra, domain_id, window_s):
@@ -338,6 +356,11 @@ def measure_loop(label, executor, extra, domain_id, window_s):
     cmds = loop_commands_for(executor, extra)
     loop = Loop(cmds, env=env, log_dir=os.path.join(LOG_DIR, slug(label)))
     peer = LoopPeer(domain_id)
+    priority = extra.get('realtime_priority', 0)
+    if priority:
+        _, refused = set_fifo(priority)     # the observer's threads (its DDS ones included)
+        if refused:
+            row['error'] = f'realtime_priority {priority} refused: {refused}'
     try:
         loop.start()
         answered = peer.spin_for(30.0, until=lambda: len(peer.command) >= 20
@@ -366,6 +389,8 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         est_diag = np.asarray(peer.est_diag, dtype=np.int64).reshape(-1, 2)
         peer.close()
         loop.stop()
+        if priority:
+            normal_scheduling()
     if dead:
         row['error'] = f'exited during the window: {dead}'
     wheel, command, diag, estimate = (np.asarray(d, dtype=np.int64).reshape(-1, w)
@@ -539,9 +564,11 @@ def main(argv=None):
             ('1 kHz loop (estimates at 200 Hz), main()', 'main', KHZ),
             ('1 kHz loop, every stamp estimated out, main()', 'main', KHZ_EVERY),
             ('1 kHz loop, MultiThreaded', 'multi', KHZ),
-            ('1 kHz loop, Events (spin_once)', 'events', KHZ)]
+            ('1 kHz loop, Events (spin_once)', 'events', KHZ),
+            ('default loop, SCHED_FIFO 20 (nodes and observer)', 'main', REALTIME),
+            ('1 kHz loop (estimates at 200 Hz), SCHED_FIFO 20', 'main', dict(KHZ, **REALTIME))]
     if args.quick:
-        runs = [runs[0], runs[2], runs[3]]
+        runs = [runs[0], runs[2], runs[3], runs[6]]
     info = machine_info()
     if args.loop_only is not None:
         chosen = args.loop_only or range(len(runs))

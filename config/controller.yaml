@@ -8,6 +8,7 @@
 controller:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
+    realtime_priority: 0                    # read-only
     deaf_exit_s: 10.0                       # s
     kp: 1409.0                              # N/m
     ki: 3760100.0                           # N/(m s)

@@ -8,6 +8,7 @@
 estimator:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
+    realtime_priority: 0                    # read-only
     deaf_exit_s: 10.0                       # s
     sensor_queue_depth: 5                   # read-only
     nominal_profile: 'paper_loose_sand'

@@ -8,6 +8,7 @@
 planner:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
+    realtime_priority: 0                    # read-only
     speed_table_names: ['emergency', 'mud_sand_snow', 'cross_country', 'highway']
     speed_table_pressures_kpa: [63.69230769230769, 84.92307692307692, 144.36923076923077, 276.0]  # kPa
     speed_table_max_speeds_kmh: [8.0, 16.0, 48.0, 105.0]  # km/h

@@ -8,6 +8,7 @@
 simulator:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
+    realtime_priority: 0                    # read-only
     deaf_exit_s: 10.0                       # s
     internal_step_s: 0.001                  # s; read-only
     update_period_s: 0.005                  # s; read-only

@@ -8,6 +8,7 @@
 vehicle_simulator:
   ros__parameters:
     executor: 'events'                      # events | single; read-only
+    realtime_priority: 0                    # read-only
     vehicle_file: ''                        # read-only
     route_file: ''                          # read-only
     payload_n: -1.0                         # N; read-only

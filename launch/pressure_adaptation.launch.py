@@ -9,6 +9,8 @@ share/tyre_soil_ros/config and the command-line choices as overrides. A node tha
 started again after ``respawn_delay`` seconds (launch's respawn; unlike bringup, launch does
 not give up on a node that keeps dying). ``mode:=optimal`` starts the planner instead of the
 controller (as ``bringup --mode optimal``; actuation pressure): one node commands the CTIS.
+``realtime_priority:=P`` runs every node under SCHED_FIFO priority P (each node's
+``realtime_priority`` parameter, as ``bringup --realtime-priority``; 0, the default: normal).
 The nodes get bringup's Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, unless set).
 """
 
@@ -36,6 +38,7 @@ def generate_launch_description():
     namespace = LaunchConfiguration('namespace')
     sim_time = LaunchConfiguration('use_sim_time')
     mode = LaunchConfiguration('mode')
+    realtime = LaunchConfiguration('realtime_priority')
     pid = PythonExpression(["'", actuation, "' != 'none' and '", mode, "' == 'paper'"])
     optimal = PythonExpression(["'", actuation, "' != 'none' and '", mode, "' == 'optimal'"])
     # The nodes' Fast DDS profile, as bringup's: the user's FASTRTPS_DEFAULT_PROFILES_FILE if
@@ -54,22 +57,26 @@ def generate_launch_description():
         DeclareLaunchArgument('namespace', default_value='', description='e.g. /wheel_fl'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='simulator publishes /clock, others follow it'),
+        DeclareLaunchArgument('realtime_priority', default_value='0',
+                              description='SCHED_FIFO priority of every node (1-98), 0: none'),
         Node(package='tyre_soil_ros', executable='simulator', name='simulator',
              namespace=namespace, output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
              parameters=[os.path.join(config, 'simulator.yaml'),
                          {'soil_profile': soil, 'plant': plant, 'actuation': actuation,
-                          'publish_clock': sim_time}]),
+                          'publish_clock': sim_time, 'realtime_priority': realtime}]),
         Node(package='tyre_soil_ros', executable='estimator', name='estimator',
              namespace=namespace, output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
              parameters=[os.path.join(config, 'estimator.yaml'),
-                         {'use_sim_time': sim_time}]),
+                         {'use_sim_time': sim_time, 'realtime_priority': realtime}]),
         Node(package='tyre_soil_ros', executable='controller', name='controller',
              namespace=namespace, output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
              condition=IfCondition(pid),
              parameters=[os.path.join(config, 'controller.yaml'),
-                         {'actuation': actuation, 'use_sim_time': sim_time}]),
+                         {'actuation': actuation, 'use_sim_time': sim_time,
+                          'realtime_priority': realtime}]),
         Node(package='tyre_soil_ros', executable='planner', name='planner',
              namespace=namespace, output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
              condition=IfCondition(optimal),
-             parameters=[os.path.join(config, 'planner.yaml'), {'use_sim_time': sim_time}]),
+             parameters=[os.path.join(config, 'planner.yaml'),
+                         {'use_sim_time': sim_time, 'realtime_priority': realtime}]),
     ])

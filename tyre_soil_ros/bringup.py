@@ -424,7 +424,22 @@ def build_parser():
                         help='give a node up when it died N times within --restart-window')
     parser.add_argument('--restart-window', type=float, default=policy.window_s,
                         metavar='S')
+    parser.add_argument('--realtime-priority', type=_priority, default=0, metavar='P',
+                        help='run every node under SCHED_FIFO priority P (1-98; each '
+                        "node's realtime_priority parameter; 0, the default: normal "
+                        'scheduling)')
     return parser
+
+
+def _priority(text):
+    """--realtime-priority: an integer 0-98 (the parameter's range)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 98:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected an integer from 0 to 98')
+    return value
 
 
 def main(argv=None):
@@ -454,17 +469,19 @@ def main(argv=None):
         if not os.path.isfile(path):
             parser.error(f'--params-file {item!r}: no such file {path}')
         files[node] = path
+    extra = ({node: {'realtime_priority': args.realtime_priority} for node in names}
+             if args.realtime_priority else None)
     try:
         if vehicle:
             commands = vehicle_commands(args.vehicle, args.route, args.sim_time,
                                         args.real_time_factor, args.route_start,
-                                        not args.no_preview, args.payload,
+                                        not args.no_preview, args.payload, extra=extra,
                                         params_files=files,
                                         passive=args.actuation == 'none')
         else:
             commands = loop_commands(args.soil, args.plant, args.actuation, args.scenario,
                                      args.load, args.terrain, args.namespace, args.sim_time,
-                                     args.real_time_factor, params_files=files,
+                                     args.real_time_factor, extra=extra, params_files=files,
                                      mode=args.mode or 'paper')
     except (FileNotFoundError, ValueError) as exc:
         print(f'bringup: error: {exc}', file=sys.stderr)

@@ -15,7 +15,9 @@ The executor is each node's read-only ``executor`` parameter:
 MultiThreaded is not offered: it could not hold a 1 kHz timer here (285-433 Hz).
 
 Once built, the node's heap is frozen for the garbage collector (:func:`freeze_heap`):
-a full collection no longer stops a callback for tens of milliseconds.
+a full collection no longer stops a callback for tens of milliseconds. With a
+``realtime_priority`` parameter above 0 every thread of the process is then put under
+SCHED_FIFO at that priority (:func:`apply_realtime_priority`).
 
 Signals: rclpy's own handlers are not installed. SIGINT and SIGTERM only set a flag that the
 spin loop checks at least every 0.1 s (between callbacks), so a callback is never interrupted
@@ -154,6 +156,51 @@ def freeze_heap():
     gc.freeze()
 
 
+def set_fifo(priority):
+    """Put every thread of this process under SCHED_FIFO at ``priority`` (1-99), the ones
+    it starts later inheriting it from theirs. Returns (threads set, None), or (0, the
+    reason) if the system refuses, every thread then left as it was (normal scheduling).
+    Linux: the threads are /proc/self/task."""
+    param = os.sched_param(priority)
+    done = []
+    for tid in sorted(int(t) for t in os.listdir('/proc/self/task')):
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+        except ProcessLookupError:
+            continue                    # a thread that ended meanwhile
+        except OSError as exc:
+            for set_tid in done:        # lowering one's own priority is always allowed
+                try:
+                    os.sched_setscheduler(set_tid, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
+            return 0, f'{type(exc).__name__}: {exc.strerror or exc}'
+        done.append(tid)
+    return len(done), None
+
+
+def apply_realtime_priority(node):
+    """The node's ``realtime_priority`` parameter (if it declares one; 0: nothing) as the
+    SCHED_FIFO priority of every thread of its process (:func:`set_fifo`), logged: INFO
+    when set, WARNING when refused (the node runs on at normal priority). Returns the
+    priority in effect (0: normal scheduling)."""
+    if not node.has_parameter('realtime_priority'):
+        return 0
+    priority = int(node.get_parameter('realtime_priority').value)
+    if priority <= 0:
+        return 0
+    count, error = set_fifo(priority)
+    if error is not None:
+        node.get_logger().warning(
+            f'realtime_priority {priority} refused ({error}): SCHED_FIFO needs CAP_SYS_NICE '
+            f'or an rtprio limit (ulimit -r) of at least {priority}; running at normal '
+            'priority')
+        return 0
+    node.get_logger().info(f'realtime_priority: SCHED_FIFO {priority} on the {count} '
+                           'threads of this process')
+    return priority
+
+
 def process_age_s():
     """Seconds since this process started (Linux: /proc/self/stat; None elsewhere)."""
     try:
@@ -262,6 +309,7 @@ def _run(node_class, name, args, fatal, stop, start):
             start.release()
         node.get_logger().info(startup_line(marks))
         freeze_heap()
+        apply_realtime_priority(node)
         kind = (node.get_parameter('executor').value if node.has_parameter('executor')
                 else 'events')
         watch_deafness(node, stop)

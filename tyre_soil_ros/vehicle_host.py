@@ -224,6 +224,8 @@ def run(build, kind, ros_args, name='vehicle_host', stop=None):
     try:
         if not stop:
             nodes = build()
+            from .node_main import apply_realtime_priority
+            apply_realtime_priority(nodes[0])       # the process's: one setting for all
             if kind is None:
                 first = nodes[0]
                 kind = (first.get_parameter('executor').value

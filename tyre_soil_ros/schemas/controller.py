@@ -5,13 +5,15 @@ from ..core.pid import (ANTI_WINDUP, ControllerConfig, ERROR_MODES, PidConfig,
                         PressureMapping)
 from ..core.plant import Ctis
 from ..core.tuning import CONTROLLED_ACTUATIONS, DEFAULT_GAINS
-from .common import check_ctis_range, EXECUTOR_PARAM, DEAF_EXIT_PARAM
+from .common import (check_ctis_range, DEAF_EXIT_PARAM, EXECUTOR_PARAM,
+                     REALTIME_PRIORITY_PARAM)
 from .param import Param
 
 # Default gains: `tyre-soil tune --soil dry_sand_lll --plant paper --actuation force`
 # (doc/controller.md gives the run and its margins).
 SCHEMA = [
     EXECUTOR_PARAM,
+    REALTIME_PRIORITY_PARAM,
     DEAF_EXIT_PARAM,
     # -- PID -----------------------------------------------------------------------------
     Param('kp', DEFAULT_GAINS['force'][0], 'Proportional gain', 'N/m', 0.0, 1e9),

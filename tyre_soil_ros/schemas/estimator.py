@@ -9,7 +9,8 @@ from ..core.params import TYRES
 from ..core.profiles import NODE_SOIL
 from ..core.soil_fit import SoilFitConfig
 from ..core.soil import IdentificationOptions, SUBSOIL_DAMPINGS
-from .common import EXECUTOR_PARAM, DEAF_EXIT_PARAM, SOIL_DAMPING_PARAM, SUBSOIL_FRACTION_PARAM
+from .common import (DEAF_EXIT_PARAM, EXECUTOR_PARAM, REALTIME_PRIORITY_PARAM, SOIL_DAMPING_PARAM,
+                     SUBSOIL_FRACTION_PARAM)
 from .param import Param
 
 #: Where the actuator force that drives the prediction comes from (parameter force_input).
@@ -21,6 +22,7 @@ _CONFIG = {f.name: f.default for f in fields(EstimatorConfig)}
 
 SCHEMA = [
     EXECUTOR_PARAM,
+    REALTIME_PRIORITY_PARAM,
     DEAF_EXIT_PARAM,
     Param('sensor_queue_depth', 5, 'Samples each sensor subscription keeps (best effort, '
           'keep last): a stall of depth / rate loses none. 5 is rclpy\'s sensor-data depth '

@@ -11,13 +11,14 @@ from ..core.mobility import (check_reachable, FEDA_PRESETS, FlexingLoss, Limits,
                              MobilityModel, Preset, SpeedTable)
 from ..core.plant import Ctis
 from ..core.profiles import NODE_SOIL
-from .common import check_ctis_range, EXECUTOR_PARAM
+from .common import check_ctis_range, EXECUTOR_PARAM, REALTIME_PRIORITY_PARAM
 from .param import Param
 
 _FLEX = FlexingLoss()
 
 SCHEMA = [
     EXECUTOR_PARAM,
+    REALTIME_PRIORITY_PARAM,
     # -- safety limits (tighten any time; loosen only at standstill) ----------------------
     Param('speed_table_names', [p.name for p in FEDA_PRESETS], 'CTIS settings of the '
           'speed table p_min(v), slowest first (safety limit)'),

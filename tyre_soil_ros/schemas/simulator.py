@@ -9,13 +9,14 @@ from ..core.plant import ACTUATIONS, CONTACTS, Ctis, PlantConfig, PLANTS
 from ..core.profiles import NODE_SOIL, default_profile_file, load_library
 from ..core.simulation import LoadScenario, SCENARIOS, SPEED_SCENARIOS, SpeedScenario
 from ..core.soil import IdentificationOptions, STIFFNESS_KINDS
-from .common import (check_ctis_range, EXECUTOR_PARAM, DEAF_EXIT_PARAM, SOIL_DAMPING_PARAM,
-                     SUBSOIL_DAMPING_PARAM, SUBSOIL_FRACTION_PARAM)
+from .common import (check_ctis_range, DEAF_EXIT_PARAM, EXECUTOR_PARAM, REALTIME_PRIORITY_PARAM,
+                     SOIL_DAMPING_PARAM, SUBSOIL_DAMPING_PARAM, SUBSOIL_FRACTION_PARAM)
 from .param import Param, STRING_ARRAY
 
 #: The parameter schema of the node (``doc/simulator.md`` renders it with markdown_table).
 SCHEMA = [
     EXECUTOR_PARAM,
+    REALTIME_PRIORITY_PARAM,
     DEAF_EXIT_PARAM,
     # -- time ---------------------------------------------------------------------------
     Param('internal_step_s', 0.001, 'Fixed internal integration step of the plant', 's',

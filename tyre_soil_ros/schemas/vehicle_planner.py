@@ -9,7 +9,7 @@ tightened at any time, loosened only at standstill (``loop/limit_guard.py``).
 """
 
 from ..core.vehicle_planner import PlannerConfig
-from .common import EXECUTOR_PARAM
+from .common import EXECUTOR_PARAM, REALTIME_PRIORITY_PARAM
 from .param import Param
 from .planner import build_model, LIMIT_PARAMS, SCHEMA as PLANNER_SCHEMA
 
@@ -21,6 +21,7 @@ _PLANNER_DEFAULTS = {p.name: p.default for p in PLANNER_SCHEMA}
 
 SCHEMA = [
     EXECUTOR_PARAM,
+    REALTIME_PRIORITY_PARAM,
     Param('vehicle_file', '', 'Vehicle description (YAML, doc/vehicle.md); empty: the '
           'shipped feda_4x4', read_only=True),
     Param('payload_n', -1.0, 'Payload (N) instead of the vehicle file\'s; negative: the '

@@ -10,7 +10,7 @@ load at 50 Hz, pressure and speed at 20 Hz, the truth at 10 Hz.
 from ..core.errors import ParameterError
 from ..core.plant import PLANTS
 from ..core.profiles import load_library
-from .common import EXECUTOR_PARAM
+from .common import EXECUTOR_PARAM, REALTIME_PRIORITY_PARAM
 from .param import Param
 
 #: The wheel simulator's rate parameters the vehicle sets on every wheel, with its values.
@@ -19,6 +19,7 @@ WHEEL_RATES = ('wheel_rate_hz', 'deflection_rate_hz', 'load_rate_hz', 'pressure_
 
 SCHEMA = [
     EXECUTOR_PARAM,
+    REALTIME_PRIORITY_PARAM,
     Param('vehicle_file', '', 'Vehicle description (YAML, doc/vehicle.md); empty: the '
           'shipped feda_4x4', read_only=True),
     Param('route_file', '', 'Route (YAML, doc/vehicle.md); empty: the shipped demo_route',
