@@ -30,10 +30,14 @@ warm-up, over a window of ``--window`` seconds:
 Configurations: the bringup default (pressure plant, pressure actuation, paper_dense_sand,
 5 ms timer, 200 Hz sensors), a 500 Hz loop (2 ms timer) and the 1 kHz loop (1 ms timer,
 wheel/deflection/load at 1 kHz; the estimates at the estimator's default 200 Hz, then every
-stamp's) with the nodes' own main() (node_main: EventsExecutor), then the 1 kHz loop with
+stamp's) with the nodes' own main() (node_main: EventsExecutor) under bringup's SCHED_FIFO
+priority (``realtime_priority`` 20, the observer's threads too), then the 1 kHz loop with
 every node spun by MultiThreadedExecutor and by EventsExecutor (spin_once) through
-``bench/run_node.py``, and a two-process ping-pong (``bench/pingpong.py``) at 1 kHz per
-executor. The peer's own CPU is reported: on two cores it competes with the nodes.
+``bench/run_node.py`` at normal scheduling, the default and the 1 kHz loop at normal
+scheduling (``--realtime-priority 0``), and a two-process ping-pong (``bench/pingpong.py``) at
+1 kHz per executor. The peer's own CPU is reported: on two cores it competes with the nodes.
+A machine that refuses SCHED_FIFO gives the real-time rows an error (the nodes then log
+that they run at normal priority).
 ``--loop-only K ...`` runs only the loop configurations K (0: the default loop).
 """
 
@@ -57,7 +61,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 
 from tyre_soil_ros import interfaces as itf  # noqa: E402
-from tyre_soil_ros.bringup import Loop, loop_commands  # noqa: E402
+from tyre_soil_ros.bringup import Loop, loop_commands, LOOP_REALTIME_PRIORITY  # noqa: E402,E501
 from tyre_soil_ros.node_main import set_fifo  # noqa: E402
 
 NS = 1_000_000_000
@@ -79,10 +83,11 @@ HZ500 = {'update_period_s': 0.002, 'wheel_rate_hz': 500.0, 'deflection_rate_hz':
 #: publish_rate_hz 0; its default publishes them at 200 Hz, every measurement still updating
 #: the filter): key 'estimator' holds that node's extra parameters.
 KHZ_EVERY = dict(KHZ, estimator={'sensor_queue_depth': 20, 'publish_rate_hz': 0.0})
-#: Key 'realtime_priority': every node's parameter, and the observer's threads under
-#: SCHED_FIFO at the same priority (an observer at normal priority, preempted by the
-#: nodes, would time their messages late).
-REALTIME = {'realtime_priority': 20}
+#: Key 'realtime_priority': every node's parameter (bringup's default,
+#: bringup.LOOP_REALTIME_PRIORITY), and the observer's threads under SCHED_FIFO at the same
+#: priority (an observer at normal priority, preempted by the nodes, would time their
+#: messages late: measured, its sensor age p50 1.0 against 0.26 ms).
+REALTIME = {'realtime_priority': LOOP_REALTIME_PRIORITY}
 #: Estimator cost per stamp by layer, in-process (bench/estimator_cost.py): (label, layer,
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
@@ -559,14 +564,17 @@ def main(argv=None):
     args = parser.parse_args(argv)
     SOIL[0] = args.soil
     window = args.window or (4.0 if args.quick else 12.0)
-    runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', {}),
-            ('500 Hz loop (2 ms timer), main()', 'main', HZ500),
-            ('1 kHz loop (estimates at 200 Hz), main()', 'main', KHZ),
-            ('1 kHz loop, every stamp estimated out, main()', 'main', KHZ_EVERY),
-            ('1 kHz loop, MultiThreaded', 'multi', KHZ),
-            ('1 kHz loop, Events (spin_once)', 'events', KHZ),
-            ('default loop, SCHED_FIFO 20 (nodes and observer)', 'main', REALTIME),
-            ('1 kHz loop (estimates at 200 Hz), SCHED_FIFO 20', 'main', dict(KHZ, **REALTIME))]
+    # The nodes' own main() under bringup's SCHED_FIFO 20 (the loop as bringup starts it),
+    # then the same at normal scheduling, and the executors compared at normal scheduling.
+    runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', REALTIME),
+            ('500 Hz loop (2 ms timer), main()', 'main', dict(HZ500, **REALTIME)),
+            ('1 kHz loop (estimates at 200 Hz), main()', 'main', dict(KHZ, **REALTIME)),
+            ('1 kHz loop, every stamp estimated out, main()', 'main',
+             dict(KHZ_EVERY, **REALTIME)),
+            ('1 kHz loop, MultiThreaded, normal scheduling', 'multi', KHZ),
+            ('1 kHz loop, Events (spin_once), normal scheduling', 'events', KHZ),
+            ('default loop, normal scheduling', 'main', {}),
+            ('1 kHz loop (estimates at 200 Hz), normal scheduling', 'main', KHZ)]
     if args.quick:
         runs = [runs[0], runs[2], runs[3], runs[6]]
     info = machine_info()

@@ -9,8 +9,8 @@ share/tyre_soil_ros/config and the command-line choices as overrides. A node tha
 started again after ``respawn_delay`` seconds (launch's respawn; unlike bringup, launch does
 not give up on a node that keeps dying). ``mode:=optimal`` starts the planner instead of the
 controller (as ``bringup --mode optimal``; actuation pressure): one node commands the CTIS.
-``realtime_priority:=P`` runs every node under SCHED_FIFO priority P (each node's
-``realtime_priority`` parameter, as ``bringup --realtime-priority``; 0, the default: normal).
+Every node runs under SCHED_FIFO priority ``realtime_priority`` (each node's parameter of
+that name; as bringup, 20 by default: ``bringup.LOOP_REALTIME_PRIORITY``; 0: normal).
 The nodes get bringup's Fast DDS profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, unless set).
 """
 
@@ -22,7 +22,8 @@ from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
-from tyre_soil_ros.bringup import DDS_PROFILES_VARIABLE, dds_profiles_file
+from tyre_soil_ros.bringup import (DDS_PROFILES_VARIABLE, dds_profiles_file,
+                                   LOOP_REALTIME_PRIORITY)
 from tyre_soil_ros.core.profiles import LOOP_SOIL
 
 
@@ -57,7 +58,7 @@ def generate_launch_description():
         DeclareLaunchArgument('namespace', default_value='', description='e.g. /wheel_fl'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='simulator publishes /clock, others follow it'),
-        DeclareLaunchArgument('realtime_priority', default_value='0',
+        DeclareLaunchArgument('realtime_priority', default_value=str(LOOP_REALTIME_PRIORITY),
                               description='SCHED_FIFO priority of every node (1-98), 0: none'),
         Node(package='tyre_soil_ros', executable='simulator', name='simulator',
              namespace=namespace, output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,

@@ -11,7 +11,9 @@ estimator`` (one estimator per wheel in /wheel_<id>, one executor) and ``vehicle
 no planner, every tyre held at the rated pressure of its static load.
 ``vehicle`` and ``route`` are shipped names (config/vehicles, config/routes) or paths;
 ``wheels`` must list the vehicle file's wheels (feda_6x6: fl,fr,ml,mr,rl,rr). A process that
-dies is started again after ``respawn_delay`` seconds (launch's respawn). No ``name`` is
+dies is started again after ``respawn_delay`` seconds (launch's respawn). Every process runs
+under SCHED_FIFO priority ``realtime_priority`` (as bringup: 20 by default; 0: normal). No
+``name`` is
 given to a process: launch would remap ``__node`` for every node of it, and the simulator
 and estimator processes each hold one node per wheel.
 """
@@ -23,7 +25,8 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from tyre_soil_ros.bringup import DDS_PROFILES_VARIABLE, dds_profiles_file
+from tyre_soil_ros.bringup import (DDS_PROFILES_VARIABLE, dds_profiles_file,
+                                   LOOP_REALTIME_PRIORITY)
 
 #: Seconds from a process's death to its restart (as bringup's --respawn-delay default).
 RESPAWN_DELAY_S = 1.0
@@ -41,8 +44,10 @@ def _processes(context):
     get = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
     sim_time = get('use_sim_time').lower() == 'true'
     vehicle, route = _file('vehicle', get('vehicle')), _file('route', get('route'))
-    common = {'use_sim_time': sim_time}
-    host_params = ['--param', f'use_sim_time={"true" if sim_time else "false"}']
+    realtime = int(get('realtime_priority'))
+    common = {'use_sim_time': sim_time, 'realtime_priority': realtime}
+    host_params = ['--param', f'use_sim_time={"true" if sim_time else "false"}',
+                   '--param', f'realtime_priority={realtime}']
     actuation = get('actuation')
     if actuation not in ('pressure', 'none'):
         raise ValueError(f'actuation:={actuation}: expected pressure (the vehicle planner) '
@@ -51,7 +56,7 @@ def _processes(context):
         Node(package='tyre_soil_ros', executable='vehicle_simulator',
              output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
              parameters=[{'vehicle_file': vehicle, 'route_file': route,
-                          'publish_clock': sim_time,
+                          'publish_clock': sim_time, 'realtime_priority': realtime,
                           'route_start_s': float(get('route_start_s'))}]),
         Node(package='tyre_soil_ros', executable='vehicle_host',
              output='screen', respawn=True, respawn_delay=RESPAWN_DELAY_S,
@@ -85,5 +90,8 @@ def generate_launch_description():
                               'none: passive (no planner)'),
         DeclareLaunchArgument('preview', default_value='true',
                               description='the rear axle uses the front axle\'s soil'),
+        DeclareLaunchArgument('realtime_priority', default_value=str(LOOP_REALTIME_PRIORITY),
+                              description='SCHED_FIFO priority of every process (1-98), 0: '
+                              'none'),
         OpaqueFunction(function=_processes),
     ])

@@ -84,6 +84,14 @@ ALL_NODES = NODES + ('planner',)
 #: The vehicle's processes (``--vehicle``), the names its --params-file takes: the vehicle
 #: simulator, the host of the wheels' estimators, the vehicle planner.
 VEHICLE_NODES = ('vehicle_simulator', 'estimator', 'vehicle_planner')
+#: The SCHED_FIFO priority bringup and the launch file give every process of the loop
+#: (each node's ``realtime_priority``; 0: normal scheduling). A loop's processes are its
+#: control loop, run as ros2_control's controller manager runs its control thread
+#: (SCHED_FIFO, attempted on any kernel: controller_manager userdoc, "Determinism"); its
+#: 50 is left above ours, for a control loop that shares the machine. Refused (no
+#: CAP_SYS_NICE, no rtprio limit), each node logs a warning and runs at normal priority.
+#: Measured: doc/benchmarks.md, "Real-time priority".
+LOOP_REALTIME_PRIORITY = 20
 
 
 def share_directory():
@@ -424,9 +432,10 @@ def build_parser():
                         help='give a node up when it died N times within --restart-window')
     parser.add_argument('--restart-window', type=float, default=policy.window_s,
                         metavar='S')
-    parser.add_argument('--realtime-priority', type=_priority, default=0, metavar='P',
+    parser.add_argument('--realtime-priority', type=_priority,
+                        default=LOOP_REALTIME_PRIORITY, metavar='P',
                         help='run every node under SCHED_FIFO priority P (1-98; each '
-                        "node's realtime_priority parameter; 0, the default: normal "
+                        "node's realtime_priority parameter; default %(default)s; 0: normal "
                         'scheduling)')
     return parser
 
