@@ -62,7 +62,7 @@ from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 
 from tyre_soil_ros import interfaces as itf  # noqa: E402
 from tyre_soil_ros.bringup import Loop, loop_commands, LOOP_REALTIME_PRIORITY  # noqa: E402,E501
-from tyre_soil_ros.node_main import set_fifo  # noqa: E402
+from tyre_soil_ros.node_main import set_fifo, set_normal  # noqa: E402
 
 NS = 1_000_000_000
 CLK_TCK = os.sysconf('SC_CLK_TCK')
@@ -345,15 +345,6 @@ def loop_commands_for(executor, extra):
             for name, cmd in cmds.items()}
 
 
-def normal_scheduling():
-    """Every thread of this process back to SCHED_OTHER (after a run under SCHED_FIFO)."""
-    for tid in os.listdir('/proc/self/task'):
-        try:
-            os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
-        except OSError:
-            pass
-
-
 def measure_loop(label, executor, extra, domain_id, window_s):
     """Run the three nodes, observe them for ``window_s``; return a row dict."""
     row = {'figure': label, 'executor': executor, 'window_s': window_s}
@@ -395,7 +386,7 @@ def measure_loop(label, executor, extra, domain_id, window_s):
         peer.close()
         loop.stop()
         if priority:
-            normal_scheduling()
+            set_normal()                # the observer's threads, after the run
     if dead:
         row['error'] = f'exited during the window: {dead}'
     wheel, command, diag, estimate = (np.asarray(d, dtype=np.int64).reshape(-1, w)

@@ -441,13 +441,15 @@ def build_parser():
 
 
 def _priority(text):
-    """--realtime-priority: an integer 0-98 (the parameter's range)."""
+    """--realtime-priority: an integer in the ``realtime_priority`` parameter's range."""
+    from .schemas.common import REALTIME_PRIORITY_PARAM as param
     try:
         value = int(text)
     except ValueError:
         value = -1
-    if not 0 <= value <= 98:
-        raise argparse.ArgumentTypeError(f'{text!r}: expected an integer from 0 to 98')
+    if not param.low <= value <= param.high:
+        raise argparse.ArgumentTypeError(
+            f'{text!r}: expected an integer from {param.low} to {param.high}')
     return value
 
 

@@ -157,26 +157,37 @@ def freeze_heap():
 
 
 def set_fifo(priority):
-    """Put every thread of this process under SCHED_FIFO at ``priority`` (1-99), the ones
+    """Put every thread of this process under SCHED_FIFO at ``priority`` (1-98), the ones
     it starts later inheriting it from theirs. Returns (threads set, None), or (0, the
     reason) if the system refuses, every thread then left as it was (normal scheduling).
     Linux: the threads are /proc/self/task."""
     param = os.sched_param(priority)
     done = []
-    for tid in sorted(int(t) for t in os.listdir('/proc/self/task')):
+    for tid in _threads():
         try:
             os.sched_setscheduler(tid, os.SCHED_FIFO, param)
         except ProcessLookupError:
             continue                    # a thread that ended meanwhile
         except OSError as exc:
-            for set_tid in done:        # lowering one's own priority is always allowed
-                try:
-                    os.sched_setscheduler(set_tid, os.SCHED_OTHER, os.sched_param(0))
-                except OSError:
-                    pass
+            set_normal(done)
             return 0, f'{type(exc).__name__}: {exc.strerror or exc}'
         done.append(tid)
     return len(done), None
+
+
+def set_normal(tids=None):
+    """Put threads of this process (``tids``; None: every one) back under normal
+    scheduling (SCHED_OTHER): lowering one's own priority is always allowed."""
+    for tid in _threads() if tids is None else tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass                        # a thread that ended meanwhile
+
+
+def _threads():
+    """The thread ids of this process (Linux: /proc/self/task)."""
+    return sorted(int(t) for t in os.listdir('/proc/self/task'))
 
 
 def apply_realtime_priority(node):

@@ -15,11 +15,10 @@ EXECUTOR_PARAM = Param('executor', 'events', 'Executor that spins the node: even
                        '(SingleThreadedExecutor, spin_once)',
                        choices=EXECUTORS, read_only=True)
 
-#: Real-time scheduling of a node's process (node_main.apply_realtime_priority). 0 by
-#: default: a SCHED_FIFO process that ran away would leave the rest of the machine 5 % of
-#: each CPU (Linux's sched_rt_runtime_us), so it is the user's choice, as is the limit
-#: (ros2_control's controller manager asks for SCHED_FIFO 50 for its control thread:
-#: controller_manager userdoc, "Determinism"). 98 at most: 99 is the kernel's own threads'.
+#: Real-time scheduling of a node's process (node_main.apply_realtime_priority). 0 for a
+#: node started on its own: a SCHED_FIFO process that ran away would leave the rest of the
+#: machine 5 % of each CPU (Linux's sched_rt_runtime_us); the loop's launchers choose
+#: bringup.LOOP_REALTIME_PRIORITY. 98 at most: 99 is the kernel's own threads'.
 REALTIME_PRIORITY_PARAM = Param(
     'realtime_priority', 0, 'SCHED_FIFO priority (1-98) of every thread of the node\'s '
     'process, set once the node is built (the DDS threads included); needs CAP_SYS_NICE or an '
