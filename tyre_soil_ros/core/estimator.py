@@ -37,6 +37,7 @@ process noise (:mod:`.estimator_model`), gating, NIS consistency and the state c
 
 from dataclasses import dataclass
 import math
+import operator
 
 from filterpy.kalman import ExtendedKalmanFilter
 import numpy as np
@@ -65,13 +66,17 @@ _H_INDEX = {sensor: tuple((int(np.flatnonzero(row == 1.0)[0]),
                            int(np.flatnonzero(row == -1.0)[0]) if (row == -1.0).any() else None)
                           for row in h) for sensor, h in H.items()}
 _EYE = np.eye(NX)
+#: H^T of each sensor and length (the columns P H^T reads).
+_H_ROWS_T = {key: np.ascontiguousarray(h.T) for key, h in _H_ROWS.items()}
+#: The counter of each way an update treats the parameters (SoilStiffnessEKF._parameters).
+_PARAMETER_COUNTERS = {'held': 'parameters_held', 'considered': 'mass_considered'}
 
 
-def _innovation(sensor, values, x):
-    """z - H x of a sensor's measurement ``values`` (floats) at the state x, and the indices
-    its rows read (H x in plain floats: a row of H selects a state or the difference of two,
-    so these are the same numbers as the matrix product, which adds only exact zeros)."""
-    xs = x.tolist()
+def _innovation(sensor, values, xs):
+    """z - H x of a sensor's measurement ``values`` (floats) at the state x (``xs``, a list
+    of floats), and the indices its rows read (H x in plain floats: a row of H selects a
+    state or the difference of two, so these are the same numbers as the matrix product,
+    which adds only exact zeros)."""
     rows = _H_INDEX[sensor][:len(values)]
     return [v - (xs[i] if j is None else xs[i] - xs[j]) for v, (i, j) in zip(values, rows)], \
         rows
@@ -93,6 +98,17 @@ def _innovation_covariance(rows, p, r):
         return [float(hph(rows[0], rows[0]) + r[0, 0])]
     return [float(hph(rows[0], rows[0]) + r[0, 0]), float(hph(rows[0], rows[1]) + r[0, 1]),
             float(hph(rows[1], rows[1]) + r[1, 1])]
+
+
+def _select(m, rows):
+    """H M of a matrix M given as a list of rows, for H's rows as index pairs
+    (:func:`_innovation`): each a row of M or the difference of two."""
+    return [m[i] if j is None else [a - b for a, b in zip(m[i], m[j])] for i, j in rows]
+
+
+def _dot(u, v):
+    """The dot product of two short lists of floats."""
+    return sum(map(operator.mul, u, v))
 
 
 def _nis(y, s):
@@ -195,6 +211,10 @@ class SoilStiffnessEKF:
         self._last_load = None
         #: While True the updates leave ln K and the mass scale as they are (see update).
         self.hold_parameters = False
+        #: Take the two sensors' measurements of one stamp in one filterpy update (the same
+        #: numbers as two in turn: :meth:`update`); False: always one update a measurement.
+        self.joint_updates = True
+        self._pending = None
         self._steps = 0
         self._unloaded = False
         #: The filter's time (s, the sum of its steps) and the last pressure input (kPa, s).
@@ -215,16 +235,19 @@ class SoilStiffnessEKF:
 
     def set_noise(self, noise: Noise):
         """Change the noise model (takes effect at the next step)."""
+        self._settle()
         self._config = self._config.with_(noise=noise)
         self._noise_changed()
 
     def set_gating(self, gating: Gating):
         """Change gating and divergence settings (clears the NIS window)."""
+        self._settle()
         self._config = self._config.with_(gating=gating)
         self._health.clear_window()
 
     def set_config(self, config: EstimatorConfig):
         """Replace the configuration; priors take effect now, the initial state at reset()."""
+        self._settle()
         self._config = config
         self._set_priors()
 
@@ -239,6 +262,7 @@ class SoilStiffnessEKF:
         low-pass, and the filter reads the tyre's excess force as a 1.4 % stiffer soil at 7
         times its sigma (bench/bench_estimator.py, the deflation row).
         """
+        self._settle()
         tyre = self._config.tyre
         y, tau = float(pressure_kpa), self._config.pressure_input_lag_s
         rate = 0.0
@@ -272,6 +296,7 @@ class SoilStiffnessEKF:
         noise = self._config.noise
         self._r = {(sensor, dim): noise.r(sensor)[:dim, :dim] for sensor in H
                    for dim in (1, 2)}
+        self._joint = {}
 
     # -- state ---------------------------------------------------------------------------
     def reset(self, wheel=None, deflection=None, load_n=None, reason=None):
@@ -305,6 +330,7 @@ class SoilStiffnessEKF:
             pos_sigma = np.full(3, cfg.initial_position_sigma_m)
         x[6] = math.log(k0)
         x[7] = 0.0
+        self._pending = None
         sig = np.concatenate([pos_sigma, np.full(3, cfg.initial_velocity_sigma_mps),
                               [cfg.initial_log_stiffness_sigma, cfg.initial_log_mass_sigma]])
         self._ekf.x = x
@@ -327,6 +353,7 @@ class SoilStiffnessEKF:
         Used when the innovations say the model changed (a run of gated updates): the
         mechanical states re-converge on the next measurements and ln K on the dynamics.
         """
+        self._settle()
         cfg = self._config
         sig = np.concatenate([np.full(3, cfg.initial_position_sigma_m),
                               np.full(3, cfg.initial_velocity_sigma_mps),
@@ -339,6 +366,7 @@ class SoilStiffnessEKF:
         measurement's time): mean, covariance, the health and the last measurements.
         Counters and re-initialisation reasons are not part of it (they count events,
         re-runs included)."""
+        self._settle()
         ekf = self._ekf
         return (ekf.x.copy(), ekf.P.copy(), self._steps, self._last_load, dict(self._last_z),
                 self.valid, self._health.snapshot(), self._unloaded, self._time_s,
@@ -348,6 +376,7 @@ class SoilStiffnessEKF:
         """Go back to a :meth:`snapshot` (the model, noise and gating stay the current)."""
         (x, p, self._steps, self._last_load, last_z, self.valid, health, self._unloaded,
          self._time_s, self._pressure_input) = snap
+        self._pending = None
         self._ekf.x, self._ekf.P = x.copy(), p.copy()
         self._last_z = dict(last_z)
         self._health.restore(health)
@@ -355,16 +384,19 @@ class SoilStiffnessEKF:
     @property
     def x(self):
         """Filter state [Zw, Zs, Zss, Zw', Zs', Zss', ln K, ln mass scale] (copy)."""
+        self._settle()
         return self._ekf.x.copy()
 
     @property
     def P(self):
         """State covariance (copy)."""
+        self._settle()
         return self._ekf.P.copy()
 
     @property
     def elements(self):
         """The model elements in use, with the current stiffness and mass estimates."""
+        self._settle()
         return self.model.elements(self._ekf.x[6], self._ekf.x[7])
 
     @property
@@ -384,6 +416,7 @@ class SoilStiffnessEKF:
 
     def estimate(self):
         """Sinkage, deflection, stiffness and the state with standard deviations."""
+        self._settle()
         x, p = self._ekf.x, self._ekf.P
         var_zs = p[1, 1]
         var_d = p[0, 0] + p[1, 1] - 2.0 * p[0, 1]
@@ -409,6 +442,7 @@ class SoilStiffnessEKF:
         dt = float(dt)
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ParameterError(f'SoilStiffnessEKF.predict: dt = {dt}; expected dt > 0')
+        self._settle()
         # Step lengths are quantised to DT_QUANTUM_S (at least one quantum) so that a jittery
         # stamp sequence reuses a few cached exact discretisations instead of computing one
         # per step; the timing error (<= half a quantum, 50 us) moves the state by less than
@@ -467,11 +501,6 @@ class SoilStiffnessEKF:
         self._steps += 1
         self._time_s += dt
         self._check_health()
-
-    def _soil_moving(self, k):
-        """The soil's estimated velocity is beyond k of its sigma (k = 0: False)."""
-        x, p = self._ekf.x, self._ekf.P
-        return k > 0.0 and x[4] * x[4] > k * k * p[4, 4]
 
     def _unidentified_variance(self, load_n, theta):
         """The least variance of ln K while the sinkage it predicts, F / K, is below
@@ -536,6 +565,7 @@ class SoilStiffnessEKF:
         self.counters[key] = self.counters.get(key, 0) + 1
 
     def _nis_diverged(self):
+        self._settle()
         self._count('divergence_nis')
         self._reinitialise('nis_divergence')
 
@@ -545,6 +575,18 @@ class SoilStiffnessEKF:
         Non-finite or impossible values and outliers (NIS above the gate) are rejected
         without touching the state; a run of ``max_consecutive_rejections`` gated updates
         re-initialises the filter from the measurement.
+
+        With :attr:`joint_updates` an accepted update is held back until the next call:
+        when that is the other sensor's measurement of the same stamp (no predict between)
+        the two go into filterpy as one stacked update, which is the same update as two in
+        turn (a linear H, independent sensor noises; the same x and P to rounding) at the
+        cost of one. Everything the second update decides on is taken as the update in turn
+        would take it, on the state after the first (computed from its gain): its
+        innovation and NIS (conditional on the first), its gate and how it treats ln K and
+        the mass scale; when any of these would differ, or the first update would clamp,
+        the first is applied on its own and the second follows it. Any read of the state,
+        prediction or reset applies a held update first, so nothing outside this class can
+        tell the difference.
         """
         if sensor not in H:
             raise ParameterError(f'SoilStiffnessEKF.update: sensor = {sensor!r}; '
@@ -563,11 +605,19 @@ class SoilStiffnessEKF:
             self._count('impossible')
             return self._result(False, 'impossible', np.full(dim, np.nan), dim)
         r = self._r[sensor, dim]
+        pending = self._pending
+        if pending is not None:
+            if pending[0] != sensor:
+                result = self._update_joint(sensor, z, values, dim, r)
+                if result is not None:
+                    return result
+            self._settle()
         ekf = self._ekf
         # z - H x and H P H^T + R in plain floats (the same numbers as the matrix products;
         # filterpy's update computes its own).
-        y, rows = _innovation(sensor, values, ekf.x)
-        nis = _nis(y, _innovation_covariance(rows, ekf.P, r))
+        y, rows = _innovation(sensor, values, ekf.x.tolist())
+        s = _innovation_covariance(rows, ekf.P, r)
+        nis = _nis(y, s)
         gating = self._config.gating
         forced = False
         if not nis <= self._gate(gating, dim):
@@ -586,17 +636,16 @@ class SoilStiffnessEKF:
             forced = True
         self._health.accept(sensor)
         p = ekf.P
-        cfg = self._config
-        if self.hold_parameters or self._unloaded:
+        kind = self._parameters(p[6, 6].item(), ekf.x[4].item(), p[4, 4].item())
+        if kind is not None:
+            self._count(_PARAMETER_COUNTERS[kind])
+        if kind == 'held':
             # ln K and the mass scale held (consider parameters, as mu below): after a
             # phase the model does not describe (a touch-down), its transient must not be
             # read as a soil change.
             p[6:, :6] = 0.0
             p[:6, 6:] = 0.0
-            self._count('parameters_held')
-        elif p[6, 6] > cfg.mass_learning_sigma ** 2 or (
-                cfg.mass_learning_motion > 0.0
-                and not self._soil_moving(cfg.mass_learning_motion)):
+        elif kind == 'considered':
             # While K is still uncertain, mu is a "consider" parameter (Schmidt): its
             # uncertainty widens the prediction through the Jacobian but the update does not
             # move it (zero cross-covariance, hence zero gain). Otherwise a stiffness error
@@ -607,23 +656,130 @@ class SoilStiffnessEKF:
             # nominal soil itself (true mu 0), to -1.4 +- 0.25 in 6 s (doc/estimator.md).
             p[7, :7] = 0.0
             p[:7, 7] = 0.0
-            self._count('mass_considered')
-        h_jacobian, hx = _H_FUNCS[sensor, dim]
-        ekf.update(z, h_jacobian, hx, R=r)
+        deferred = not forced and self.joint_updates and \
+            self._defer(sensor, z, dim, r, y, s, kind)
+        if not deferred:
+            h_jacobian, hx = _H_FUNCS[sensor, dim]
+            ekf.update(z, h_jacobian, hx, R=r)
         self._last_z[sensor] = z
         if not forced and self._health.record(nis, dim, gating):
             self._nis_diverged()
-        # Joseph form keeps P positive semi-definite; symmetrise the rounding here and leave
-        # the full health check (finite, Cholesky, range) to the next predict.
-        ekf.P = _symmetric(ekf.P)
-        # An update near the gate can move ln K past its range as a prediction can (found
-        # by test/core/test_properties.py): clamped here too.
-        for key in clamp_parameters(ekf.x, self._config):
-            self._count(key)
+        elif not deferred:
+            self._after_update()
         self._count('updates')
         if forced:
             return self._result(True, 'model_change', y, dim, nis)
         return self._result(True, 'ok', y, dim, nis)
+
+    def _parameters(self, p_tt, v_soil, p_vv):
+        """How an update treats ln K and the mass scale, from the variance of ln K (p_tt)
+        and the soil's velocity estimate with its variance: ``'held'`` (both: the
+        ``hold_parameters`` flag, or unloaded), ``'considered'`` (the mass scale: while
+        ln K is uncertain or the soil is at rest, see :meth:`update`) or None."""
+        cfg = self._config
+        if self.hold_parameters or self._unloaded:
+            return 'held'
+        k = cfg.mass_learning_motion
+        if p_tt > cfg.mass_learning_sigma ** 2 or (
+                k > 0.0 and not v_soil * v_soil > k * k * p_vv):
+            return 'considered'
+        return None
+
+    def _after_update(self):
+        """Symmetrise P's rounding (Joseph form keeps it positive semi-definite; the full
+        health check, finite, Cholesky and range, is the next predict's) and clamp the
+        parameters: an update near the gate can move ln K past its range as a prediction
+        can (found by test/core/test_properties.py)."""
+        ekf = self._ekf
+        ekf.P = _symmetric(ekf.P)
+        for key in clamp_parameters(ekf.x, self._config):
+            self._count(key)
+
+    def _defer(self, sensor, z, dim, r, y, s, kind):
+        """Hold an accepted update back (:meth:`update`) with what the other sensor's
+        update needs: the gain K = P H^T S^-1 (S as ``s``, its closed-form inverse) and the
+        state after it; False, and nothing held, if that state would be clamped."""
+        ekf = self._ekf
+        pht = ekf.P @ _H_ROWS_T[sensor, dim]
+        if dim == 1:
+            s_inv = np.array([[1.0 / s[0]]])
+        else:
+            a, b, d = s
+            det = a * d - b * b         # > 0: the gate passed a finite NIS (_nis)
+            s_inv = np.array([[d / det, -b / det], [-b / det, a / det]])
+        gain = pht @ s_inv
+        x_after = ekf.x + gain @ np.array(y)
+        if clamp_parameters(x_after, self._config):
+            return False
+        # As plain floats: the other sensor's update reads a few of them (_update_joint).
+        self._pending = (sensor, z, dim, r, kind, pht.tolist(), gain.tolist(),
+                         x_after.tolist())
+        return True
+
+    def _settle(self):
+        """Apply a held update on its own (what :meth:`update` did not pair)."""
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        sensor, z, dim, r = pending[:4]
+        h_jacobian, hx = _H_FUNCS[sensor, dim]
+        self._ekf.update(z, h_jacobian, hx, R=r)
+        self._after_update()
+
+    def _update_joint(self, sensor, z, values, dim, r):
+        """The other sensor's measurement after a held update: both in one stacked update
+        if this one would be taken as it is in turn (:meth:`update`); its result, or None
+        (nothing changed: the caller applies the held update and then this one)."""
+        first, z_first, dim_first, r_first, kind_first, pht, gain, x_after = self._pending
+        ekf = self._ekf
+        p = ekf.P
+        # The innovation and its covariance on the state after the first update:
+        # z - H x+ and H P+ H^T + R with P+ = P - K S K^T = P - K (P H1^T)^T.
+        y, rows = _innovation(sensor, values, x_after)
+        hk, hp = _select(gain, rows), _select(pht, rows)
+        c = [[_dot(u, v) for v in hp] for u in hk]          # H2 K S K^T H2^T
+        s = _innovation_covariance(rows, p, r)
+        s = [s[0] - c[0][0]] if dim == 1 else [s[0] - c[0][0], s[1] - c[0][1], s[2] - c[1][1]]
+        nis = _nis(y, s)
+        gating = self._config.gating
+        if not nis <= self._gate(gating, dim):
+            return None
+        kind = self._parameters(p[6, 6].item() - _dot(gain[6], pht[6]), x_after[4],
+                                p[4, 4].item() - _dot(gain[4], pht[4]))
+        # The first update's zeros in P are already there (held: rows 6, 7 against the
+        # states; considered: row 7); they stay zero through it, so the second update in
+        # turn would make the same zeros (or none, when the first considered mu).
+        if kind != kind_first and not (kind is None and kind_first == 'considered'):
+            return None
+        if kind is not None:
+            self._count(_PARAMETER_COUNTERS[kind])
+        self._pending = None
+        self._health.accept(sensor)
+        h_jacobian, hx, r_joint = self._joint_terms(first, dim_first, sensor, dim)
+        ekf.update(np.concatenate((z_first, z)), h_jacobian, hx, R=r_joint)
+        self._last_z[sensor] = z
+        if self._health.record(nis, dim, gating):
+            self._nis_diverged()
+        else:
+            self._after_update()
+        self._count('updates')
+        self._count('joint_updates')
+        return self._result(True, 'ok', y, dim, nis)
+
+    def _joint_terms(self, first, dim_first, second, dim_second):
+        """filterpy's callbacks (HJacobian, Hx) and R of a stacked update of two sensors'
+        measurements (R block-diagonal: their noises are independent), once per noise
+        model."""
+        key = (first, dim_first, second, dim_second)
+        terms = self._joint.get(key)
+        if terms is None:
+            h = np.vstack((_H_ROWS[first, dim_first], _H_ROWS[second, dim_second]))
+            r = np.zeros((dim_first + dim_second,) * 2)
+            r[:dim_first, :dim_first] = self._r[first, dim_first]
+            r[dim_first:, dim_first:] = self._r[second, dim_second]
+            terms = self._joint[key] = ((lambda _x: h), (lambda s_: h @ s_), r)
+        return terms
 
     def _gate(self, gating, dim):
         """The gate of a ``dim``-dimensional update (Gating.threshold: a chi-square quantile
