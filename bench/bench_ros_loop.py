@@ -88,6 +88,18 @@ KHZ_EVERY = dict(KHZ, estimator={'sensor_queue_depth': 20, 'publish_rate_hz': 0.
 #: priority (an observer at normal priority, preempted by the nodes, would time their
 #: messages late: measured, its sensor age p50 1.0 against 0.26 ms).
 REALTIME = {'realtime_priority': LOOP_REALTIME_PRIORITY}
+#: The loop configurations (label, executor, extra), K of ``--loop-only K``: the nodes' own
+#: main() under bringup's SCHED_FIFO 20 (the loop as bringup starts it), then the same at
+#: normal scheduling, and the executors compared at normal scheduling.
+LOOP_RUNS = [('default loop (5 ms timer, 200 Hz), main()', 'main', REALTIME),
+             ('500 Hz loop (2 ms timer), main()', 'main', dict(HZ500, **REALTIME)),
+             ('1 kHz loop (estimates at 200 Hz), main()', 'main', dict(KHZ, **REALTIME)),
+             ('1 kHz loop, every stamp estimated out, main()', 'main',
+              dict(KHZ_EVERY, **REALTIME)),
+             ('1 kHz loop, MultiThreaded, normal scheduling', 'multi', KHZ),
+             ('1 kHz loop, Events (spin_once), normal scheduling', 'events', KHZ),
+             ('default loop, normal scheduling', 'main', {}),
+             ('1 kHz loop (estimates at 200 Hz), normal scheduling', 'main', KHZ)]
 #: Estimator cost per stamp by layer, in-process (bench/estimator_cost.py): (label, layer,
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
@@ -555,17 +567,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     SOIL[0] = args.soil
     window = args.window or (4.0 if args.quick else 12.0)
-    # The nodes' own main() under bringup's SCHED_FIFO 20 (the loop as bringup starts it),
-    # then the same at normal scheduling, and the executors compared at normal scheduling.
-    runs = [('default loop (5 ms timer, 200 Hz), main()', 'main', REALTIME),
-            ('500 Hz loop (2 ms timer), main()', 'main', dict(HZ500, **REALTIME)),
-            ('1 kHz loop (estimates at 200 Hz), main()', 'main', dict(KHZ, **REALTIME)),
-            ('1 kHz loop, every stamp estimated out, main()', 'main',
-             dict(KHZ_EVERY, **REALTIME)),
-            ('1 kHz loop, MultiThreaded, normal scheduling', 'multi', KHZ),
-            ('1 kHz loop, Events (spin_once), normal scheduling', 'events', KHZ),
-            ('default loop, normal scheduling', 'main', {}),
-            ('1 kHz loop (estimates at 200 Hz), normal scheduling', 'main', KHZ)]
+    runs = LOOP_RUNS
     if args.quick:
         runs = [runs[0], runs[2], runs[3], runs[6]]
     info = machine_info()
