@@ -103,6 +103,7 @@ LOOP_RUNS = [('default loop (5 ms timer, 200 Hz), main()', 'main', REALTIME),
 #: Estimator cost per stamp by layer, in-process (bench/estimator_cost.py): (label, layer,
 #: publish_rate_hz).
 COST_LAYERS = [('filter: predict + 2 updates', 'filter', 0.0),
+               ('filter, the 2 updates in turn (joint_updates off)', 'filter-in-turn', 0.0),
                ('front end (loop/estimator.py)', 'front', 0.0),
                ('front end around the filter (filter stubbed)', 'front-python', 0.0),
                ('node callbacks, every stamp published', 'node', 0.0),

@@ -10,12 +10,13 @@ force; the cost is this thread's CPU time (``time.thread_time``, so the preempti
 shared machine is not counted) per stamp, the mean of each batch of N stamps, printed as one
 JSON line with every batch mean (the caller takes the smallest: the least disturbed).
 
-Layers: ``filter`` (SoilStiffnessEKF.predict + two updates), ``front`` (EstimatorFrontEnd:
-stamp checks, input histories, lag history, outputs), ``front-python`` (the front end with the
-filter's predict and update stubbed: its own Python around the filter), ``controller`` (the
-controller node's callbacks per stamp: load, actuator force, an estimate pair answered),
-``node`` (the EstimatorNode's
-subscription callbacks called directly with ready messages, publishing to a matched
+Layers: ``filter`` (SoilStiffnessEKF.predict + two updates), ``filter-in-turn`` (the same
+with ``joint_updates`` off: the two updates one after the other, not stacked), ``front``
+(EstimatorFrontEnd: stamp checks, input histories, lag history, outputs),
+``front-python`` (the front end with the filter's predict and update stubbed: its own
+Python around the filter), ``controller`` (the controller node's callbacks per stamp: load,
+actuator force, an estimate pair answered), ``node`` (the EstimatorNode's subscription
+callbacks called directly with ready messages, publishing to a matched
 subscriber in another context; ``--rate``: its publish_rate_hz, when the tree has it; a raw
 subscription's callback gets the serialized message, as rclpy hands it), ``filter-paced`` and
 ``node-paced`` (the same paced at 1 kHz: the thread sleeps until each stamp is due, as a node
@@ -73,10 +74,11 @@ def batches(step, samples, batch, pace_s=0.0):
     return means
 
 
-def filter_layer(samples, batch, _rate, pace_s=0.0):
+def filter_layer(samples, batch, _rate, pace_s=0.0, joint=True):
     from tyre_soil_ros.core.estimator import EstimatorConfig, SoilStiffnessEKF
     from tyre_soil_ros.core.profiles import load_profiles
     f = SoilStiffnessEKF(EstimatorConfig(soil=load_profiles()['paper_loose_sand']))
+    f.joint_updates = joint         # (an older tree's filter has no such switch: ignored)
 
     def step(_k, s):
         f.predict(1e-3, s[2], 0.0)
@@ -331,6 +333,7 @@ def allin_layer(samples, batch, rate):
 LAYERS = {'filter': filter_layer, 'front': front_layer, 'front-python': front_python_layer,
           'node': node_layer, 'allin': allin_layer, 'controller': controller_layer,
           'filter-paced': partial(filter_layer, pace_s=PACE_S),
+          'filter-in-turn': partial(filter_layer, joint=False),
           'node-paced': partial(node_layer, pace_s=PACE_S)}
 
 

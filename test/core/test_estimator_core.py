@@ -83,6 +83,23 @@ def test_transition_is_the_core_zoh(profiles):
     assert np.max(np.abs(bd - bd_ref)) / np.max(np.abs(bd_ref)) < 1e-4
 
 
+def test_soil_acceleration_is_the_core_model_s(profiles):
+    """The soil's and sub-soil's accelerations the motion noise takes are core.model's
+    (A x + B u, rows Zs'' and Zss'') at the filter's stiffness and mass scale, in contact and
+    airborne (1e-12 relative: the same products summed in another order)."""
+    est = SoilStiffnessEKF(EstimatorConfig(soil=profiles['paper_loose_sand']))
+    rng = np.random.default_rng(4)
+    for contact in (True, False):
+        for theta, mu in ((math.log(2e5), 0.0), (math.log(3e7), 0.4), (math.log(5e4), -0.8)):
+            x = rng.normal(0.0, 0.02, 6)
+            u = np.array([F_NOM + rng.normal(0.0, 2e3), rng.normal(0.0, 500.0)])
+            a, b = state_matrices(est.model.elements(theta, mu), contact)
+            ref = (a @ x + b @ u)[4:]
+            got = est.model.soil_acceleration(x, u, theta, mu, contact)
+            scale = np.max(np.abs(a[4:] * x)) + np.max(np.abs(b[4:] * u))      # largest term
+            assert np.max(np.abs(np.array(got) - ref)) <= 1e-12 * scale, (contact, theta, mu)
+
+
 def test_propagate_applies_the_transition_to_the_state_and_inputs(profiles):
     """What a prediction takes from the model in one stacked product (propagate) is the
     transition's matrices applied to x and u: Ad, Ad x + Bd u and the Jacobian's ln K and mu

@@ -164,8 +164,8 @@ def test_motion_noise_is_a_density():
     1 kHz (a per-step variance fixed in steps made a 1 kHz filter five times as confident of a
     model error it cannot see)."""
     from tyre_soil_ros.core.estimator import _motion_noise
-    acc, rel, tau = np.array([0.0, 2.0, 1.0]), 0.3, 0.0025
+    acc, rel, tau = (2.0, 1.0), 0.3, 0.0025          # Zs'', Zss'' (m/s^2)
     per_second = {hz: _motion_noise(acc, rel, 1.0 / hz, tau) * hz for hz in (200, 1000)}
     for i in (4, 5):
         assert per_second[200][i, i] == pytest.approx(per_second[1000][i, i], rel=1e-12)
-        assert per_second[200][i, i] == pytest.approx((rel * acc[i - 3]) ** 2 * 2 * tau)
+        assert per_second[200][i, i] == pytest.approx((rel * acc[i - 4]) ** 2 * 2 * tau)

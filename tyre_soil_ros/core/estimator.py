@@ -132,7 +132,8 @@ def _nis(y, s):
 
 def _add_motion_noise(q, acc, rel, dt, tau):
     """Process noise of the soil's unmodelled dynamics over one step: the acceleration the
-    model gives the soil and sub-soil masses (acc, m/s^2, at the step's start, the same in a
+    model gives the soil and sub-soil masses (acc = (Zs'', Zss''), m/s^2, at the step's
+    start, the same in a
     re-run whatever the cached discretisation) is uncertain by ``rel`` of itself (their mass
     ratio and sub-soil damping are priors, not estimated: doc/estimator.md "Honest
     uncertainties"). That error is a force proportional to the motion, correlated over the
@@ -141,8 +142,7 @@ def _add_motion_noise(q, acc, rel, dt, tau):
     it adds over a transient does not shrink with the sample rate. Nil at rest. Returns
     q plus that noise (a new array; only its eight entries are added to)."""
     q = q.copy()
-    a1, a2 = acc[1:].tolist()
-    for i, a in ((1, a1), (2, a2)):
+    for i, a in ((1, acc[0]), (2, acc[1])):
         qa = (rel * a) ** 2 * 2.0 * tau
         # Discrete white-noise acceleration: [[dt^3/3, dt^2/2], [dt^2/2, dt]] qa.
         c = qa * dt * dt / 2.0
@@ -476,7 +476,7 @@ class SoilStiffnessEKF:
         q = self._process_noise(dt, contact)
         rel = self._config.dynamics_rel_sigma
         if rel > 0.0:
-            acc = self.model.acceleration(xm, u, theta, mu, contact)
+            acc = self.model.soil_acceleration(xm, u, theta, mu, contact)
             q = _add_motion_noise(q, acc, rel, dt, self._config.dynamics_correlation_s)
         p_tt = self._ekf.P[6, 6]
         floor = self._unidentified_variance(load_n, theta)

@@ -59,9 +59,11 @@ class AugmentedModel:
         #: contact -> (Aw, As0, As1, Bw, Bs): in contact, and airborne (no tyre force and no
         #: actuator force: core/plant.py's unilateral contact).
         self._parts = {contact: self._matrices(e, contact) for contact in (True, False)}
-        #: contact -> the accelerations' rows of those parts (lower halves, contiguous).
-        self._lower = {contact: tuple(np.ascontiguousarray(m[3:]) for m in parts)
-                       for contact, parts in self._parts.items()}
+        #: contact -> the soil's two acceleration rows of As0 and As1 stacked (4 x 6), and
+        #: of Bs (2 x 2): what soil_acceleration reads.
+        self._soil_rows = {contact: (np.ascontiguousarray(np.vstack((as0[4:], as1[4:]))),
+                                     np.ascontiguousarray(bs[4:]))
+                           for contact, (_aw, as0, as1, _bw, bs) in self._parts.items()}
         self._cache = None
 
     def _matrices(self, e, contact):
@@ -115,12 +117,16 @@ class AugmentedModel:
         m[:6, 6:] = (bw + em * bs) * dt
         return expm(m)[:6]
 
-    def acceleration(self, x, u, theta, mu, contact=True):
-        """Accelerations [Zw'', Zs'', Zss''] of the model at the mechanical state x (6) and
-        the inputs u: the lower rows of A(theta, mu) x + B(mu) u (no discretisation)."""
-        aw, as0, as1, bw, bs = self._lower[contact]
-        em = math.exp(-mu)
-        return (aw + em * (as0 + math.exp(theta) * as1)) @ x + (bw + em * bs) @ u
+    def soil_acceleration(self, x, u, theta, mu, contact=True):
+        """The soil's and the sub-soil's accelerations (Zs'', Zss'', floats) of the model at
+        the mechanical state x (6) and the inputs u: their rows of A(theta, mu) x + B(mu) u
+        (no discretisation), e^-mu ((As0 + e^theta As1) x + Bs u): the wheel's parts Aw, Bw
+        have no soil rows."""
+        m, bs = self._soil_rows[contact]
+        v = (m @ x).tolist()
+        w = (bs @ u).tolist()
+        em, k = math.exp(-mu), math.exp(theta)
+        return em * (v[0] + k * v[2] + w[0]), em * (v[1] + k * v[3] + w[1])
 
     def second_derivative(self, dt, theta, mu, contact=True):
         """(d2Ad/dtheta2, d2Bd/dtheta2) at (theta, mu): central differences of the exact ZOH
