@@ -1,4 +1,4 @@
-"""The default loop's latency per hop, A against B, in alternating rounds.
+"""A loop's latency per hop (the default loop's, or ``--loop K``), A against B, alternating.
 
     python bench/bench_latency_ab.py [--base DIR] [--base-sim K=V ...] [--rounds N]
                                      [--window S] [--loop K]

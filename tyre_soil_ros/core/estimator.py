@@ -133,14 +133,14 @@ def _nis(y, s):
 def _add_motion_noise(q, acc, rel, dt, tau):
     """Process noise of the soil's unmodelled dynamics over one step: the acceleration the
     model gives the soil and sub-soil masses (acc = (Zs'', Zss''), m/s^2, at the step's
-    start, the same in a
-    re-run whatever the cached discretisation) is uncertain by ``rel`` of itself (their mass
-    ratio and sub-soil damping are priors, not estimated: doc/estimator.md "Honest
-    uncertainties"). That error is a force proportional to the motion, correlated over the
-    transient, not white: it is taken as a white acceleration of density (rel acc)^2 2 tau
-    (the white-noise equivalent of an error correlated over tau), so the velocity variance
-    it adds over a transient does not shrink with the sample rate. Nil at rest. Returns
-    q plus that noise (a new array; only its eight entries are added to)."""
+    start, the same in a re-run whatever the cached discretisation) is uncertain by ``rel``
+    of itself (their mass ratio and sub-soil damping are priors, not estimated:
+    doc/estimator.md "Honest uncertainties"). That error is a force proportional to the
+    motion, correlated over the transient, not white: it is taken as a white acceleration of
+    density (rel acc)^2 2 tau (the white-noise equivalent of an error correlated over tau),
+    so the velocity variance it adds over a transient does not shrink with the sample rate.
+    Nil at rest. Returns q plus that noise (a new array; only its eight entries are added
+    to)."""
     q = q.copy()
     for i, a in ((1, acc[0]), (2, acc[1])):
         qa = (rel * a) ** 2 * 2.0 * tau
@@ -214,6 +214,9 @@ class SoilStiffnessEKF:
         #: Take the two sensors' measurements of one stamp in one filterpy update (the same
         #: numbers as two in turn: :meth:`update`); False: always one update a measurement.
         self.joint_updates = True
+        #: The update held back for the other sensor's (_defer), or None: (sensor, z, dim, R,
+        #: how it treats the parameters, P H^T, the gain K, the state after it), the last
+        #: three as lists of floats.
         self._pending = None
         self._steps = 0
         self._unloaded = False
